@@ -1,0 +1,49 @@
+"""Train, validation and test files per dataset, as laid down in ``splits.toml``.
+
+A file is in exactly one split: test wins over validation, validation over train, and the
+exclusions (leaks of test subjects) remove a file from train and validation alike.
+"""
+
+import tomllib
+from fnmatch import fnmatch
+from importlib import resources
+from pathlib import Path
+
+from imu_pose.datasets import DATASETS, DatasetFile, discover
+
+SPLITS = ("train", "validation", "test")
+
+
+def _rules() -> dict:
+    return tomllib.loads(resources.files("aepm").joinpath("splits.toml").read_text())
+
+
+def split_files(root: str | Path, split: str, datasets: tuple[str, ...] = DATASETS) -> list[DatasetFile]:
+    """The files of ``split`` in ``datasets`` under the data root (missing folders give none)."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
+    rules = _rules()
+    chosen: list[DatasetFile] = []
+    for dataset in datasets:
+        rule = rules[dataset]
+        folder = Path(root) / dataset
+        for file in discover(root, dataset):
+            relative = file.path.relative_to(folder).as_posix()
+            if _split_of(relative, rule) == split:
+                chosen.append(file)
+    return chosen
+
+
+def _split_of(relative: str, rule: dict) -> str | None:
+    def matches(key: str) -> bool:
+        return any(fnmatch(relative, pattern) for pattern in rule.get(key, []))
+
+    if matches("test"):
+        return "test"
+    if matches("exclude"):
+        return None
+    if matches("validation"):
+        return "validation"
+    if matches("train"):
+        return "train"
+    return None

@@ -1,0 +1,1 @@
+"""Stage three: the thigh-only estimator and the Kalman fusion of knee estimates."""

@@ -1,0 +1,90 @@
+"""The folders of the shared data: what each file is, its format, rig and category.
+
+Datasets are recognised by the name of the folder they sit in (``h36m``, ``cmu_expmap``,
+``cmu_bvh``, ``bandai1``); any other file needs its format given explicitly.
+"""
+
+import csv
+import os
+import re
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+DATASETS = ("h36m", "cmu_expmap", "cmu_bvh", "bandai1")
+_PATTERN = {"h36m": "S*/*.txt*", "cmu_expmap": "*/*/*.txt*", "cmu_bvh": "*.bvh*", "bandai1": "*.bvh*"}
+
+
+@dataclass(frozen=True)
+class DatasetFile:
+    path: Path
+    dataset: str
+    format: str
+    rig: str | None
+    category: str
+    subject: str  # "S5" for Human3.6M, "03" for CMU BVH, the split folder for CMU exp-map, style for Bandai
+    rate_hz: float | None = None  # a correction of the file's own frame rate, where it is wrong
+
+
+def _stem(path: Path) -> str:
+    return re.sub(r"\.(txt|bvh)(\.(gz|xz))?$", "", path.name)
+
+
+def describe(path: str | Path) -> DatasetFile | None:
+    """What the shared-data file at ``path`` is, or ``None`` if it is in no known dataset folder."""
+    path = Path(path)
+    parts = path.resolve().parts
+    for dataset in DATASETS:
+        if dataset not in parts:
+            continue
+        stem = _stem(path)
+        if dataset == "h36m":
+            return DatasetFile(path, dataset, "h36m", None, re.sub(r"_\d+$", "", stem), path.parent.name)
+        if dataset == "cmu_expmap":
+            return DatasetFile(path, dataset, "cmu-expmap", None, path.parent.name, path.parent.parent.name)
+        if dataset == "cmu_bvh":
+            subject, _, trial = stem.partition("_")
+            entry = _cmu_index(path.parent.parent / "cmu_index.csv").get((int(subject), int(trial)))
+            description, rate = entry if entry else ("unknown", None)
+            return DatasetFile(path, dataset, "bvh", None, description, subject, rate)
+        # bandai1: dataset-1_<action>_<style>_<n>
+        fields = stem.split("_")
+        return DatasetFile(path, dataset, "bvh", "bandai1", fields[1], fields[2] if len(fields) > 3 else "")
+    return None
+
+
+def discover(root: str | Path, dataset: str) -> list[DatasetFile]:
+    """Every file of ``dataset`` under the data root, sorted by path."""
+    folder = Path(root) / dataset
+    files = sorted(folder.glob(_PATTERN[dataset]))
+    described = [describe(f) for f in files]
+    return [d for d in described if d is not None]
+
+
+@cache
+def _cmu_index(index_path: Path) -> dict[tuple[int, int], tuple[str, float | None]]:
+    """(subject, trial) -> (description, frame rate) from the CMU index, where it is present."""
+    if not index_path.is_file():
+        return {}
+    table: dict[tuple[int, int], tuple[str, float | None]] = {}
+    with index_path.open(newline="", encoding="utf-8", errors="replace") as handle:
+        for row in csv.DictReader(handle):
+            try:
+                key = (int(row["Subject"]), int(row["Trial #"]))
+            except (KeyError, ValueError):
+                continue
+            rate = row.get("framerate") or ""
+            table[key] = (row.get("Motion Description", "").strip(), float(rate) if rate.strip() else None)
+    return table
+
+
+def default_data_root() -> Path | None:
+    """``$KNEESTREAM_DATA``, else ``../shared/data`` beside the repository, if it exists."""
+    candidates = [
+        os.environ.get("KNEESTREAM_DATA"),
+        Path(__file__).resolve().parents[1].parent / "shared" / "data",
+    ]
+    for candidate in candidates:
+        if candidate and Path(candidate).is_dir():
+            return Path(candidate)
+    return None

@@ -1,0 +1,1 @@
+"""Stage four: the Zenoh daemon, message schemas, configuration and the command line."""
