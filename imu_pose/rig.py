@@ -16,7 +16,11 @@ Each segment's T-pose orientation starts from the rig's zero pose (all local rot
 turned to face +Z), or, where ``axes`` is given, from where the joint's local x and y axes point
 at the T-pose (canonical axes: +X left, +Y up, +Z forward). Where ``tip`` names a joint, the bone
 from the segment's joint to the tip (as laid out in the zero pose) is then swung by the smallest
-rotation onto the segment's T-pose direction. Segments a rig does not list are simply missing.
+rotation onto the segment's T-pose direction. Where ``turn = [x, y, z]`` (a rotation vector in
+degrees, canonical frame) is given, the T-pose orientation is finally turned by it: for rigs whose
+zero pose puts a segment in no natural posture (the Human3.6M head is pitched 26 degrees back),
+``scripts/rig_posture.py`` measures the turn that brings its mean walking posture in line with the
+other rigs. Segments a rig does not list are simply missing.
 """
 
 import tomllib
@@ -49,6 +53,7 @@ class SegmentMapping:
     joint: str
     tip: str | None = None
     axes: tuple[str, str] | None = None
+    turn_deg: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -92,6 +97,8 @@ class Rig:
                 # The bone in the joint's own frame, then where the base orientation puts it.
                 bone_local = (self.world_to_canonical * zero_orientation).inv().apply(bone)
                 base = _swing(base.apply(bone_local), np.array(TPOSE_BONE_DIRECTION[segment], float)) * base
+            if mapping.turn_deg:
+                base = Rotation.from_rotvec(mapping.turn_deg, degrees=True) * base
             rest[segment] = base
         return rest
 
@@ -158,7 +165,7 @@ def parse_rig(text: str, source: str) -> Rig:
             entry = {"joint": entry}
         if not isinstance(entry, dict) or not isinstance(entry.get("joint"), str):
             raise MotionFileError(source, f'segment {segment}: needs joint = "<name>"')
-        extra = set(entry) - {"joint", "tip", "axes"}
+        extra = set(entry) - {"joint", "tip", "axes", "turn"}
         if extra:
             raise MotionFileError(source, f"segment {segment}: unknown key(s) {', '.join(sorted(extra))}")
         tip = entry.get("tip")
@@ -172,5 +179,12 @@ def parse_rig(text: str, source: str) -> Rig:
                     source, f'segment {segment}: axes must be two perpendicular axes such as ["-Y", "+X"]'
                 )
             axes = (axes[0], axes[1])
-        segments[segment] = SegmentMapping(entry["joint"], tip, axes)
+        turn = entry.get("turn")
+        if turn is not None:
+            if not (
+                isinstance(turn, list) and len(turn) == 3 and all(isinstance(v, int | float) for v in turn)
+            ):
+                raise MotionFileError(source, f"segment {segment}: turn must be three numbers (degrees)")
+            turn = (float(turn[0]), float(turn[1]), float(turn[2]))
+        segments[segment] = SegmentMapping(entry["joint"], tip, axes, turn)
     return Rig(str(data.get("name", source)), float(unit_m), up, segments)

@@ -1,0 +1,24 @@
+"""Every file of the shared data that the readers claim to support loads, with sane contents."""
+
+import numpy as np
+import pytest
+
+from imu_pose.canonical import segment_orientations
+from imu_pose.datasets import DATASETS, discover
+from imu_pose.presets import PRESETS, joint_tokens, knee_flexion_deg
+from imu_pose.recording import load_recording
+
+
+@pytest.mark.parametrize("dataset", DATASETS)
+def test_every_file_loads(data_root, dataset):
+    files = discover(data_root, dataset)
+    assert files, f"no {dataset} files found"
+    for file in files:
+        recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+        motion = recording.motion
+        assert motion.n_frames > 10 and motion.rate_hz in (30.0, 50.0, 120.0), file.path
+        orientations = segment_orientations(motion, recording.rig)
+        tokens = joint_tokens(orientations, PRESETS["full"])
+        assert np.all(np.isfinite(tokens)), file.path
+        flexion = knee_flexion_deg(orientations)
+        assert flexion.min() > -30 and flexion.max() < 175, file.path

@@ -1,0 +1,25 @@
+from aepm.splits import split_files
+
+
+def test_splits_are_disjoint_and_keep_test_subjects_out(data_root):
+    train = split_files(data_root, "train")
+    validation = split_files(data_root, "validation")
+    test = split_files(data_root, "test")
+    paths = [set(f.path for f in s) for s in (train, validation, test)]
+    assert not (paths[0] & paths[1]) and not (paths[0] & paths[2]) and not (paths[1] & paths[2])
+    h36m_test = {f.subject for f in test if f.dataset == "h36m"}
+    assert h36m_test == {"S5"}
+    assert {f.subject for f in train if f.dataset == "h36m"} == {"S1", "S6", "S7", "S8", "S9", "S11"}
+    assert {f.subject for f in test if f.dataset == "cmu_bvh"} == {"03", "06"}
+    fit = train + validation
+    assert not [f for f in fit if f.dataset == "cmu_bvh" and f.subject in ("03", "06")]
+    # Leaks of test subject 6 in the exp-map copy never train or validate.
+    leaked = [
+        f
+        for f in fit
+        if f.dataset == "cmu_expmap" and ("basketball" in f.category or f.path.name.startswith("walking_3."))
+    ]
+    assert not leaked
+    # Validation comes from training subjects only.
+    assert {f.subject for f in validation if f.dataset == "h36m"} <= {"S1", "S6", "S7", "S8", "S9", "S11"}
+    assert len(test) == 27 and len([f for f in test if f.dataset == "h36m"]) == 24
