@@ -41,9 +41,7 @@ def _read_rows(path: Path, n_rows: int) -> np.ndarray:
     for number, line in numbered:
         fields = line.split(",")
         if len(fields) != n_values:
-            raise MotionFileError(
-                path, f"expected {n_values} comma-separated values, found {len(fields)}", number
-            )
+            raise MotionFileError(path, f"expected {n_values} comma-separated values, found {len(fields)}", number)
         bad = next((f for f in fields if not _is_float(f)), None)
         if bad is not None:
             raise MotionFileError(path, f"not a number: {bad.strip()[:40]!r}", number)
@@ -108,9 +106,7 @@ def read_cmu_expmap(path: str | Path) -> Motion:
     raw = _read_rows(path, 1 + CMU_EXPMAP_SKELETON.n_joints)  # (F, 39, 3)
     n_frames = raw.shape[0]
     quats = Rotation.from_rotvec(-raw[:, 1:].reshape(-1, 3)).as_quat().reshape(n_frames, -1, 4)
-    translations = np.broadcast_to(
-        CMU_EXPMAP_SKELETON.offsets_m, (n_frames, CMU_EXPMAP_SKELETON.n_joints, 3)
-    ).copy()
+    translations = np.broadcast_to(CMU_EXPMAP_SKELETON.offsets_m, (n_frames, CMU_EXPMAP_SKELETON.n_joints, 3)).copy()
     translations[:, 0] = raw[:, 0] * CMU_UNIT_M
     return Motion(
         source=str(path),

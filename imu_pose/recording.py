@@ -54,6 +54,4 @@ def _detect_bvh_rig(path: str | Path, skeleton: Skeleton) -> Rig:
         candidate = load_rig(name)
         if not candidate.missing_joints(skeleton):
             return candidate
-    raise MotionFileError(
-        path, f"no built-in rig ({', '.join(_BVH_RIGS)}) matches its joints; pass --rig MAPPING.toml"
-    )
+    raise MotionFileError(path, f"no built-in rig ({', '.join(_BVH_RIGS)}) matches its joints; pass --rig MAPPING.toml")

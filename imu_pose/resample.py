@@ -31,9 +31,5 @@ def resample(motion: Motion, rate_hz: float) -> Motion:
             slerp = Slerp(times_s, Rotation.from_quat(motion.local_quats[:, joint]))
             quats[:, joint] = slerp(new_times_s).as_quat()
         for axis in range(3):
-            translations[:, joint, axis] = np.interp(
-                new_times_s, times_s, source_translations[:, joint, axis]
-            )
-    return replace(
-        motion, rate_hz=float(rate_hz), local_quats=quats, translations_m=translations, raw_expmap=None
-    )
+            translations[:, joint, axis] = np.interp(new_times_s, times_s, source_translations[:, joint, axis])
+    return replace(motion, rate_hz=float(rate_hz), local_quats=quats, translations_m=translations, raw_expmap=None)

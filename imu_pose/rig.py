@@ -78,9 +78,7 @@ class Rig:
         if missing:
             raise ValueError(f"rig {self.name!r} names joints the skeleton lacks: {', '.join(missing)}")
         n_joints = skeleton.n_joints
-        zero = forward_kinematics(
-            skeleton, np.tile([0.0, 0.0, 0.0, 1.0], (1, n_joints, 1)), skeleton.offsets_m[None]
-        )
+        zero = forward_kinematics(skeleton, np.tile([0.0, 0.0, 0.0, 1.0], (1, n_joints, 1)), skeleton.offsets_m[None])
         positions = self.world_to_canonical.apply(zero.positions_m[0])
         facing = self._facing(skeleton, positions)
         rest: dict[str, Rotation] = {}
@@ -181,9 +179,7 @@ def parse_rig(text: str, source: str) -> Rig:
             axes = (axes[0], axes[1])
         turn = entry.get("turn")
         if turn is not None:
-            if not (
-                isinstance(turn, list) and len(turn) == 3 and all(isinstance(v, int | float) for v in turn)
-            ):
+            if not (isinstance(turn, list) and len(turn) == 3 and all(isinstance(v, int | float) for v in turn)):
                 raise MotionFileError(source, f"segment {segment}: turn must be three numbers (degrees)")
             turn = (float(turn[0]), float(turn[1]), float(turn[2]))
         segments[segment] = SegmentMapping(entry["joint"], tip, axes, turn)

@@ -10,11 +10,18 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from imu_pose.datasets import describe
+from aepm.evaluate import estimate_track, score
+from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
+from aepm.train import TrainSettings, train
+from aepm.weights import default_weights, load_model, sha256
+from aepm.windows import MODEL_RATE_HZ, track_from_file
+from imu_pose.datasets import default_data_root, describe
 from imu_pose.errors import MotionFileError
 from imu_pose.inspection import summarise
 from imu_pose.recording import FORMATS, load_recording
 from service.demo import run_demo
+
+_TRAIN_DEFAULTS = TrainSettings()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,18 +41,103 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    data_root = args.data or default_data_root()
+    if data_root is None:
+        raise ValueError("no shared data folder found; pass --data DIR")
+    run_dir = args.run_dir or Path("runs") / args.sensors
+    if args.fresh and (run_dir / "checkpoint.pt").exists():
+        (run_dir / "checkpoint.pt").unlink()
+    settings = TrainSettings(
+        preset=args.sensors, data_root=str(data_root), run_dir=str(run_dir), seed=args.seed,
+        batch_size=args.batch_size, lr=args.lr, max_epochs=args.epochs, windows_per_epoch=args.windows_per_epoch,
+        stage_two_epoch=args.stage_two_epoch, patience=args.patience, threads=args.threads,
+        max_minutes=args.max_minutes,
+    )  # fmt: skip
+    summary = train(settings)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _expand(data: list[Path], format: str) -> list[Path]:
+    suffixes = {"h36m": ".txt", "cmu-expmap": ".txt", "bvh": ".bvh"}[format]
+    files: list[Path] = []
+    for item in data:
+        if item.is_dir():
+            found = sorted(p for p in item.rglob("*") if p.is_file() and suffixes in p.name)
+            if not found:
+                raise ValueError(f"{item}: no {format} files in this folder")
+            files += found
+        else:
+            files.append(item)
+    return files
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    weights = args.weights or default_weights(args.sensors)
+    model = load_model(weights)
+    results, figures = {}, args.figures or args.report.with_suffix("")
+    figures.mkdir(parents=True, exist_ok=True)
+    for path in _expand(args.data, args.format):
+        known = describe(path)
+        file = known if known and known.format == args.format and args.rig is None else None
+        track = track_from_file(file or path, args.sensors, None if file else args.format, rig=args.rig)
+        estimate = estimate_track(model, track, args.sensors)
+        scores = score(estimate).as_dict()
+        results[str(path)] = (track.category, scores)
+        plot_track(estimate, MODEL_RATE_HZ, f"{path.name}: mean RMSE {scores['mean_rmse_deg']:.2f} deg",
+                   figures / figure_name(str(path)))  # fmt: skip
+        print(
+            f"{path}: mean RMSE {scores['mean_rmse_deg']:.2f} deg, best {scores['best_rmse_deg']:.2f}",
+            file=sys.stderr,
+        )
+    report = build_report(
+        results, estimator="aepm", sensors=args.sensors, input="angles",
+        weights={"path": str(weights), "sha256": sha256(weights)},
+    )  # fmt: skip
+    write_report(report, args.report)
+    print(markdown_table(report))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="kneestream", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    inspect = commands.add_parser(
-        "inspect", help="what a recording holds: rate, frames, segments, knee range"
-    )
+    inspect = commands.add_parser("inspect", help="what a recording holds: rate, frames, segments, knee range")
     inspect.add_argument("file", type=Path)
     inspect.add_argument("--format", required=True, choices=FORMATS)
     inspect.add_argument("--rig", help="BVH rig: a built-in name (cmu_bvh, bandai1) or a mapping file")
     inspect.add_argument("--json", action="store_true", help="print the summary as JSON")
     inspect.set_defaults(run=_inspect)
+
+    fit = commands.add_parser("train", help="train AEPM for a sensor preset (resumes a run it finds)")
+    fit.add_argument("--sensors", default="paper", choices=("paper", "full", "sparse8", "legs4"))
+    fit.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
+    fit.add_argument("--run-dir", type=Path, help="checkpoints and metrics (default: runs/<sensors>)")
+    fit.add_argument("--seed", type=int, default=_TRAIN_DEFAULTS.seed)
+    fit.add_argument("--batch-size", type=int, default=_TRAIN_DEFAULTS.batch_size)
+    fit.add_argument("--lr", type=float, default=_TRAIN_DEFAULTS.lr)
+    fit.add_argument("--epochs", type=int, default=_TRAIN_DEFAULTS.max_epochs, help="at most this many")
+    fit.add_argument("--windows-per-epoch", type=int, default=_TRAIN_DEFAULTS.windows_per_epoch)
+    fit.add_argument("--stage-two-epoch", type=int, default=_TRAIN_DEFAULTS.stage_two_epoch)
+    fit.add_argument("--patience", type=int, default=_TRAIN_DEFAULTS.patience)
+    fit.add_argument("--threads", type=int, default=_TRAIN_DEFAULTS.threads)
+    fit.add_argument("--max-minutes", type=float, default=0.0, help="stop (resumably) after this long")
+    fit.add_argument("--fresh", action="store_true", help="start over instead of resuming")
+    fit.set_defaults(run=_train)
+
+    evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")
+    evaluate.add_argument("data", nargs="+", type=Path, help="files or folders")
+    evaluate.add_argument("--format", required=True, choices=FORMATS)
+    evaluate.add_argument("--rig", help="BVH rig: a built-in name or a mapping file")
+    evaluate.add_argument("--input", default="angles", choices=("angles",), help="joint angles from mocap")
+    evaluate.add_argument("--estimator", default="aepm", choices=("aepm",))
+    evaluate.add_argument("--sensors", default="paper", choices=("paper", "full", "sparse8", "legs4"))
+    evaluate.add_argument("--weights", type=Path, help="default: the shipped model of the preset")
+    evaluate.add_argument("--report", type=Path, required=True, help="OUT.json (a .md table goes beside it)")
+    evaluate.add_argument("--figures", type=Path, help="folder for the per-file PNGs (default: beside the report)")
+    evaluate.set_defaults(run=_evaluate)
 
     demo = commands.add_parser("demo", help="show what kneestream does on the shared recordings")
     demo.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")

@@ -75,17 +75,13 @@ def test_bvh_bad_number_names_line(tmp_path):
 
 
 def test_bvh_wrong_channel_count_names_line(tmp_path):
-    path = _write(
-        tmp_path / "short.bvh", TWO_JOINT_BVH.replace("1 90 2 0 0 0 0 0 0", "1 90 2 0 0 0 0 0"), "plain"
-    )
+    path = _write(tmp_path / "short.bvh", TWO_JOINT_BVH.replace("1 90 2 0 0 0 0 0 0", "1 90 2 0 0 0 0 0"), "plain")
     with pytest.raises(MotionFileError, match=r"short\.bvh:19: frame 0: expected 9 numbers, found 8"):
         read_bvh(path)
 
 
 def test_bvh_broken_hierarchy(tmp_path):
-    path = _write(
-        tmp_path / "h.bvh", TWO_JOINT_BVH.replace("  OFFSET 0 -40 0\n", "  OFFSET 0 -40\n"), "plain"
-    )
+    path = _write(tmp_path / "h.bvh", TWO_JOINT_BVH.replace("  OFFSET 0 -40 0\n", "  OFFSET 0 -40\n"), "plain")
     with pytest.raises(MotionFileError, match=r"h\.bvh:8: OFFSET: expected 3 numbers"):
         read_bvh(path)
     path = _write(tmp_path / "n.bvh", "hello\n", "plain")
@@ -124,9 +120,7 @@ def test_h36m_malformed_line_is_named(tmp_path):
     lines = _h36m_text(4, -0.2).splitlines()
     lines[2] = lines[2].rsplit(",", 1)[0]
     path = _write(tmp_path / "bad_1.txt", "\n".join(lines), "xz")
-    with pytest.raises(
-        MotionFileError, match=r"bad_1\.txt\.xz:3: expected 99 comma-separated values, found 98"
-    ):
+    with pytest.raises(MotionFileError, match=r"bad_1\.txt\.xz:3: expected 99 comma-separated values, found 98"):
         read_h36m(path)
     lines = _h36m_text(4, -0.2).splitlines()
     lines[1] = lines[1].replace("10.0000000", "nan", 1)

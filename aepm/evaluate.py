@@ -1,0 +1,91 @@
+"""The paper's evaluation protocol and the report of DESIGN.md.
+
+Last-frame protocol: a window slides one frame at a time over each recording and only its newest
+frame is scored, so no estimate uses a future frame. Per frame the N reparameterised samples give
+the mean estimate (their average), the best sample, and the spread (their standard deviation),
+from which the ±1σ/±2σ coverage and the Gaussian NLL of the truth follow.
+"""
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from aepm.model import AEPM
+from aepm.windows import TokenTrack, flexion_from_knee_token, knee_euler_from_token
+
+# A floor on the spread so that a collapsed set of samples cannot give an infinite NLL (deg).
+MIN_STD_DEG = 0.1
+
+
+@dataclass(frozen=True)
+class TrackEstimate:
+    """Last-frame estimates for one recording: frames ``n_frames - 1`` onwards of the track."""
+
+    truth_deg: np.ndarray  # (F',)
+    samples_deg: np.ndarray  # (N, F')
+    mean_deg: np.ndarray  # (F',)
+    std_deg: np.ndarray  # (F',)
+    truth_euler_deg: np.ndarray  # (F', 3)
+    mean_euler_deg: np.ndarray  # (F', 3)
+
+
+@dataclass(frozen=True)
+class Scores:
+    n_frames: int
+    mean_rmse_deg: float
+    best_rmse_deg: float
+    euler3_rmse_deg: float
+    coverage_1sigma: float
+    coverage_2sigma: float
+    nll: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@torch.no_grad()
+def estimate_track(model: AEPM, track: TokenTrack, preset: str, batch_size: int = 1024) -> TrackEstimate:
+    n_frames, knee = model.config.n_frames, model.config.knee_index
+    tokens = torch.from_numpy(track.tokens)
+    starts = torch.arange(len(tokens) - n_frames + 1)
+    knees = []
+    for i in range(0, len(starts), batch_size):
+        windows = tokens[starts[i : i + batch_size, None] + torch.arange(n_frames)]  # (B, F, T, C)
+        estimates = model.denormalise(model.estimates(model.normalise(windows)))  # (B, N, F, T, C)
+        knees.append(estimates[:, :, -1, knee].numpy())  # (B, N, C)
+    knee_samples = np.concatenate(knees).transpose(1, 0, 2)  # (N, F', C)
+    truth_tokens = track.tokens[n_frames - 1 :, knee]
+    samples = flexion_from_knee_token(knee_samples, preset)
+    mean_token = knee_samples.mean(axis=0)
+    return TrackEstimate(
+        truth_deg=flexion_from_knee_token(truth_tokens, preset),
+        samples_deg=samples,
+        mean_deg=flexion_from_knee_token(mean_token, preset),
+        std_deg=np.maximum(samples.std(axis=0), MIN_STD_DEG),
+        truth_euler_deg=knee_euler_from_token(truth_tokens, preset),
+        mean_euler_deg=knee_euler_from_token(mean_token, preset),
+    )
+
+
+def score(estimate: TrackEstimate) -> Scores:
+    error = estimate.mean_deg - estimate.truth_deg
+    best = np.min(np.abs(estimate.samples_deg - estimate.truth_deg), axis=0)
+    z = np.abs(error) / estimate.std_deg
+    nll = 0.5 * np.log(2 * np.pi * estimate.std_deg**2) + 0.5 * z**2
+    return Scores(
+        n_frames=len(error),
+        mean_rmse_deg=float(np.sqrt(np.mean(error**2))),
+        best_rmse_deg=float(np.sqrt(np.mean(best**2))),
+        euler3_rmse_deg=float(np.sqrt(np.mean((estimate.mean_euler_deg - estimate.truth_euler_deg) ** 2))),
+        coverage_1sigma=float(np.mean(z <= 1.0)),
+        coverage_2sigma=float(np.mean(z <= 2.0)),
+        nll=float(np.mean(nll)),
+    )
+
+
+def average(scores: list[dict]) -> dict:
+    """Unweighted average of score dicts (frames are summed)."""
+    keys = [k for k in scores[0] if k != "n_frames"]
+    averaged = {k: float(np.mean([s[k] for s in scores])) for k in keys}
+    return {"n_frames": int(sum(s["n_frames"] for s in scores)), **averaged}

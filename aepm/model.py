@@ -1,0 +1,167 @@
+"""AEPM: the Angle Estimation Probabilistic Model (Wang et al., "Beyond Gait", RA-L 2025).
+
+A MixSTE encoder (alternating spatial and temporal transformer blocks) reads a window of joint
+tokens with the right knee masked; three MLP decoders give, per frame and token, a mean, a
+log-variance and N raw samples S, reparameterised as x̂ᵢ = μ + σ / std(S) · Sᵢ.
+This is the fast implementation we train and serve with (fused scaled-dot-product attention);
+``aepm/reference.py`` is the plain one it is tested against, with the same parameters.
+
+Shapes: B windows, F frames, T tokens, D embedding, N samples.
+"""
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+@dataclass(frozen=True)
+class AEPMConfig:
+    n_frames: int = 25  # 0.5 s at 50 Hz
+    n_tokens: int = 16
+    knee_index: int = 2  # the masked token
+    in_channels: int = 3
+    embed_dim: int = 32
+    depth: int = 4
+    n_heads: int = 8
+    mlp_ratio: float = 2.0
+    n_samples: int = 10
+    drop_path: float = 0.2  # stochastic depth at the last layer, linear from 0
+    # The paper attends over the whole window; causal temporal attention makes every frame's
+    # output an estimate from past frames only, so each frame of a window trains the protocol.
+    causal: bool = False
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class Mlp(nn.Module):
+    def __init__(self, dim: int, hidden: int) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(dim, hidden)
+        self.fc2 = nn.Linear(hidden, dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fc2(F.gelu(self.fc1(x)))
+
+
+class Attention(nn.Module):
+    def __init__(self, dim: int, n_heads: int, causal: bool = False) -> None:
+        super().__init__()
+        self.n_heads = n_heads
+        self.causal = causal
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, d = x.shape  # (sequences, length, D)
+        qkv = self.qkv(x).view(b, n, 3, self.n_heads, d // self.n_heads).permute(2, 0, 3, 1, 4)
+        out = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2], is_causal=self.causal)  # (b, h, n, D/h)
+        return self.proj(out.transpose(1, 2).reshape(b, n, d))
+
+
+class Block(nn.Module):
+    """Pre-norm transformer block: attention then MLP, each residual with stochastic depth."""
+
+    def __init__(self, dim: int, n_heads: int, mlp_ratio: float, drop_path: float, causal: bool = False) -> None:
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, eps=1e-6)
+        self.attn = Attention(dim, n_heads, causal)
+        self.norm2 = nn.LayerNorm(dim, eps=1e-6)
+        self.mlp = Mlp(dim, int(dim * mlp_ratio))
+        self.drop_path = drop_path
+
+    def _drop(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.drop_path == 0.0:
+            return x
+        keep = 1.0 - self.drop_path
+        mask = x.new_empty(x.shape[0], 1, 1).bernoulli_(keep)
+        return x * mask / keep
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x + self._drop(self.attn(self.norm1(x)))
+        return x + self._drop(self.mlp(self.norm2(x)))
+
+
+def _decoder(dim_in: int, widths: tuple[int, ...], dim_out: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for width in widths:
+        layers += [nn.LayerNorm(dim_in), nn.Linear(dim_in, width), nn.GELU()]
+        dim_in = width
+    layers += [nn.LayerNorm(dim_in), nn.Linear(dim_in, dim_out)]
+    return nn.Sequential(*layers)
+
+
+class AEPM(nn.Module):
+    """Input tokens are normalised (``input_mean``/``input_std`` buffers, set from training data)."""
+
+    def __init__(self, config: AEPMConfig) -> None:
+        super().__init__()
+        self.config = config
+        d = config.embed_dim
+        self.register_buffer("input_mean", torch.zeros(config.n_tokens, config.in_channels))
+        self.register_buffer("input_std", torch.ones(config.n_tokens, config.in_channels))
+        self.embed = nn.Linear(config.in_channels, d)
+        self.spatial_pos = nn.Parameter(torch.zeros(1, config.n_tokens, d))
+        self.temporal_pos = nn.Parameter(torch.zeros(1, config.n_frames, d))
+        rates = torch.linspace(0, config.drop_path, config.depth).tolist()
+        self.spatial_blocks = nn.ModuleList(Block(d, config.n_heads, config.mlp_ratio, r) for r in rates)
+        self.temporal_blocks = nn.ModuleList(
+            Block(d, config.n_heads, config.mlp_ratio, r, config.causal) for r in rates
+        )
+        self.spatial_norm = nn.LayerNorm(d, eps=1e-6)
+        self.temporal_norm = nn.LayerNorm(d, eps=1e-6)
+        c = config.in_channels
+        self.mean_decoder = _decoder(d, (2 * d, d), c)
+        self.logvar_decoder = _decoder(d, (2 * d, d), 1)
+        self.sample_decoder = _decoder(d + c + 1, (2 * d, 4 * d), config.n_samples * c)
+
+    def normalise(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Raw tokens (..., T, C) to the model's units, the knee masked to zero."""
+        x = (tokens - self.input_mean) / self.input_std
+        x[..., self.config.knee_index, :] = 0.0
+        return x
+
+    def denormalise(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.input_std + self.input_mean
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, F, T, C) normalised tokens -> (B, F, T, D) features."""
+        b, f, t, _ = x.shape
+        h = self.embed(x).reshape(b * f, t, -1) + self.spatial_pos  # (B·F, T, D)
+        for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
+            h = self.spatial_norm(spatial(h))
+            h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F, D)
+            if layer == 0:
+                h = h + self.temporal_pos
+            h = self.temporal_norm(temporal(h))
+            h = h.reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·F, T, D)
+        return h.reshape(b, f, t, -1)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(B, F, T, C) normalised, masked tokens -> mean (B, F, T, C), log-variance (B, F, T, 1),
+        raw samples (B, N, F, T, C)."""
+        h = self.encode(x)
+        mean = self.mean_decoder(h)
+        logvar = self.logvar_decoder(h)
+        raw = self.sample_decoder(torch.cat([h, mean, logvar], dim=-1))  # (B, F, T, N·C)
+        b, f, t, _ = raw.shape
+        samples = raw.view(b, f, t, self.config.n_samples, -1).permute(0, 3, 1, 2, 4)
+        return mean, logvar, samples
+
+    def estimates(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, F, T, C) normalised, masked tokens -> reparameterised samples (B, N, F, T, C)."""
+        return reparameterise(*self(x), per_frame=self.config.causal)
+
+
+def reparameterise(
+    mean: torch.Tensor, logvar: torch.Tensor, samples: torch.Tensor, per_frame: bool = False
+) -> torch.Tensor:
+    """x̂ᵢ = μ + σ / std(S) · Sᵢ, (B, N, F, T, C), std(S) taken over the samples and averaged
+    over the window (the paper) or, ``per_frame``, over each frame's tokens only, which keeps a
+    causal model's frame estimates free of later frames."""
+    spread = samples.std(dim=1).mean(dim=(2, 3) if per_frame else (1, 2, 3)).clamp_min(1e-6)  # (B, F) | (B,)
+    spread = spread[:, None, :, None, None] if per_frame else spread[:, None, None, None, None]
+    sigma = torch.exp(0.5 * logvar)[:, None]  # (B, 1, F, T, 1)
+    return mean[:, None] + sigma * samples / spread

@@ -1,0 +1,231 @@
+"""Two-stage AEPM training with checkpoints, exact resume, early stopping and a metrics log.
+
+Stage one fits all N reparameterised samples to the truth (MSE over all samples); stage two
+fits only the best of the N per window (best-of-N), which lets the samples spread and the
+variance mean something. Both losses cover every token ("loss on all joints"), computed in the
+model's normalised units; the masked knee and the last frame of the window (the one the
+last-frame protocol scores) weigh more, since the visible tokens are copied almost for free.
+"""
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from aepm.model import AEPM, AEPMConfig
+from aepm.splits import split_files
+from aepm.windows import (
+    TokenTrack,
+    WindowSampler,
+    flexion_from_knee_token,
+    knee_index,
+    n_tokens,
+    token_statistics,
+    track_from_file,
+)
+
+PRESET_DATASETS = {"paper": ("h36m",), "full": ("h36m", "cmu_expmap", "cmu_bvh", "bandai1")}
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    preset: str = "paper"
+    data_root: str = "../shared/data"
+    run_dir: str = "runs/paper"
+    seed: int = 0
+    batch_size: int = 128
+    lr: float = 1e-3
+    weight_decay: float = 0.01
+    max_epochs: int = 40
+    windows_per_epoch: int = 32768
+    stage_two_epoch: int = 16  # first epoch of best-of-N
+    patience: int = 8  # epochs without a better validation RMSE before stopping
+    knee_weight: float = 8.0
+    last_frame_weight: float = 4.0
+    n_heads: int = 2
+    causal: bool = True
+    threads: int = 2
+    max_minutes: float = 0.0  # stop cleanly (resumable) after this wall time; 0: no limit
+    validation_windows: int = 8192
+    datasets: tuple[str, ...] = field(default_factory=tuple)  # default: PRESET_DATASETS
+
+    def model_config(self) -> AEPMConfig:
+        return AEPMConfig(
+            n_tokens=n_tokens(self.preset), knee_index=knee_index(self.preset), n_heads=self.n_heads,
+            causal=self.causal,
+        )  # fmt: skip
+
+
+def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
+    datasets = settings.datasets or PRESET_DATASETS.get(settings.preset, PRESET_DATASETS["full"])
+    files = split_files(settings.data_root, split, tuple(datasets))
+    if not files:
+        raise ValueError(f"no {split} files for {settings.preset} under {settings.data_root}")
+    return [track_from_file(f, settings.preset) for f in files]
+
+
+def loss_weights(config: AEPMConfig, settings: TrainSettings) -> torch.Tensor:
+    """(F, T, 1) weights summing to one: knee token and last frame emphasised."""
+    token = torch.ones(config.n_tokens)
+    token[config.knee_index] = settings.knee_weight
+    frame = torch.ones(config.n_frames)
+    frame[-1] = settings.last_frame_weight
+    weights = frame[:, None, None] * token[None, :, None]
+    return weights / weights.sum() / config.in_channels
+
+
+def window_loss(model: AEPM, windows: torch.Tensor, weights: torch.Tensor, best_of_n: bool) -> torch.Tensor:
+    """Stage one or two loss of a batch of raw windows (B, F, T, C)."""
+    target = model.normalise(windows.clone())
+    target[..., model.config.knee_index, :] = (
+        windows[..., model.config.knee_index, :] - model.input_mean[model.config.knee_index]
+    ) / model.input_std[model.config.knee_index]
+    estimates = model.estimates(model.normalise(windows))  # (B, N, F, T, C)
+    errors = ((estimates - target[:, None]) ** 2 * weights).sum(dim=(2, 3, 4))  # (B, N)
+    if best_of_n:
+        return errors.min(dim=1).values.mean()
+    return errors.mean()
+
+
+@torch.no_grad()
+def validation_rmse_deg(model: AEPM, sampler: WindowSampler, starts: np.ndarray, preset: str) -> float:
+    """Right-knee flexion RMSE of the mean estimate on the windows' last frames."""
+    model.eval()
+    errors = []
+    for i in range(0, len(starts), 512):
+        windows = torch.from_numpy(sampler.gather(starts[i : i + 512]))
+        estimates = model.denormalise(model.estimates(model.normalise(windows)))
+        knee = estimates[:, :, -1, model.config.knee_index].mean(dim=1).numpy()  # (B, 3)
+        truth = windows[:, -1, model.config.knee_index].numpy()
+        errors.append(flexion_from_knee_token(knee, preset) - flexion_from_knee_token(truth, preset))
+    model.train()
+    return float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
+
+
+class _Progress:
+    def __init__(self, total: int, label: str) -> None:
+        self.total, self.label, self.started, self.shown = total, label, time.perf_counter(), 0.0
+        self.live = sys.stderr.isatty()
+
+    def update(self, done: int, loss: float) -> None:
+        now = time.perf_counter()
+        if done < self.total and now - self.shown < (0.5 if self.live else 30.0):
+            return
+        self.shown = now
+        rate = done / max(now - self.started, 1e-9)
+        bar = "#" * int(20 * done / self.total)
+        line = f"{self.label} [{bar:<20}] {done}/{self.total} loss {loss:.4f} {rate:.0f} win/s"
+        print(("\r" + line) if self.live else line, end="" if self.live else "\n", file=sys.stderr, flush=True)
+        if self.live and done >= self.total:
+            print(file=sys.stderr)
+
+
+def _save_atomic(state: dict, path: Path) -> None:
+    temporary = path.with_suffix(".tmp")
+    torch.save(state, temporary)
+    os.replace(temporary, path)
+
+
+def train(settings: TrainSettings, epochs_this_session: int | None = None) -> dict:
+    """Train (or resume) in ``settings.run_dir``; returns the final metrics.
+
+    ``epochs_this_session`` stops after that many epochs, as an interruption would (resumable).
+    """
+    torch.set_num_threads(settings.threads)
+    run_dir = Path(settings.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    checkpoint_path = run_dir / "checkpoint.pt"
+    started = time.perf_counter()
+
+    train_tracks = load_tracks(settings, "train")
+    validation_tracks = load_tracks(settings, "validation")
+    config = settings.model_config()
+    sampler = WindowSampler(train_tracks, config.n_frames)
+    validation = WindowSampler(validation_tracks, config.n_frames)
+    validation_starts = validation.epoch(settings.seed + 10_000, settings.validation_windows, len(validation))[0]
+
+    torch.manual_seed(settings.seed)
+    model = AEPM(config)
+    mean, std = token_statistics(train_tracks)
+    model.input_mean.copy_(torch.from_numpy(mean))
+    model.input_std.copy_(torch.from_numpy(std))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=settings.lr, weight_decay=settings.weight_decay)
+    weights = loss_weights(config, settings)
+    state = {"epoch": 0, "best_rmse_deg": math.inf, "best_epoch": -1, "wall_s": 0.0}
+    if checkpoint_path.exists():
+        saved = torch.load(checkpoint_path, weights_only=True)
+        if saved["settings"] != _comparable(settings):
+            raise ValueError(f"{checkpoint_path} was made with other settings; use another --run-dir or --fresh")
+        model.load_state_dict(saved["model"])
+        optimizer.load_state_dict(saved["optimizer"])
+        torch.set_rng_state(saved["torch_rng"])
+        state = saved["state"]
+        print(f"resuming {run_dir} at epoch {state['epoch']}", file=sys.stderr)
+
+    metrics_path = run_dir / "metrics.jsonl"
+    session_start, first_epoch = time.perf_counter(), state["epoch"]
+    while state["epoch"] < settings.max_epochs:
+        epoch = state["epoch"]
+        if epochs_this_session is not None and epoch - first_epoch >= epochs_this_session:
+            break
+        if epoch - state["best_epoch"] > settings.patience and state["best_epoch"] >= 0:
+            break
+        if settings.max_minutes and (time.perf_counter() - session_start) / 60 > settings.max_minutes:
+            print(f"stopping after {settings.max_minutes} min; run again to resume", file=sys.stderr)
+            break
+        best_of_n = epoch >= settings.stage_two_epoch
+        lr = settings.lr * 0.5 * (1 + math.cos(math.pi * epoch / settings.max_epochs))
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        batches = sampler.epoch(settings.seed * 1_000_003 + epoch, settings.windows_per_epoch, settings.batch_size)
+        progress = _Progress(sum(len(b) for b in batches), f"epoch {epoch} stage {2 if best_of_n else 1}")
+        epoch_start, done, losses = time.perf_counter(), 0, []
+        model.train()
+        for starts in batches:
+            loss = window_loss(model, torch.from_numpy(sampler.gather(starts)), weights, best_of_n)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+            done += len(starts)
+            progress.update(done, float(np.mean(losses[-50:])))
+        train_s = time.perf_counter() - epoch_start
+        rmse = validation_rmse_deg(model, validation, validation_starts, settings.preset)
+        if rmse < state["best_rmse_deg"]:
+            state["best_rmse_deg"], state["best_epoch"] = rmse, epoch
+            _save_atomic({"config": config.as_dict(), "model": model.state_dict()}, run_dir / "best.pt")
+        state["epoch"] = epoch + 1
+        state["wall_s"] += time.perf_counter() - epoch_start
+        record = {
+            "epoch": epoch, "stage": 2 if best_of_n else 1, "lr": lr, "train_loss": float(np.mean(losses)),
+            "validation_rmse_deg": rmse, "best_rmse_deg": state["best_rmse_deg"],
+            "windows_per_s": done / train_s, "wall_s": state["wall_s"],
+        }  # fmt: skip
+        with metrics_path.open("a") as log:
+            log.write(json.dumps(record) + "\n")
+        print(
+            f"epoch {epoch}: loss {record['train_loss']:.4f}, validation RMSE {rmse:.2f} deg "
+            f"(best {state['best_rmse_deg']:.2f} at {state['best_epoch']}), {record['windows_per_s']:.0f} win/s",
+            file=sys.stderr,
+        )
+        _save_atomic(
+            {
+                "settings": _comparable(settings), "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(), "state": state,
+            },
+            checkpoint_path,
+        )  # fmt: skip
+    summary = {**state, "run_dir": str(run_dir), "this_session_s": time.perf_counter() - started}
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _comparable(settings: TrainSettings) -> dict:
+    """The settings that must not change across a resume (the time limit may)."""
+    return asdict(replace(settings, max_minutes=0.0, data_root="", threads=0))

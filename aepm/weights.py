@@ -1,0 +1,32 @@
+"""Saving and loading trained AEPM models: plain tensors and a config, never pickled code."""
+
+import hashlib
+from pathlib import Path
+
+import torch
+
+from aepm.model import AEPM, AEPMConfig
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+
+
+def default_weights(preset: str) -> Path:
+    return WEIGHTS_DIR / f"{preset}.pt"
+
+
+def load_model(path: str | Path) -> AEPM:
+    """An eval-mode model from a ``{"config": ..., "model": state_dict}`` file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such weights file")
+    try:
+        saved = torch.load(path, weights_only=True, map_location="cpu")
+        model = AEPM(AEPMConfig(**saved["config"]))
+        model.load_state_dict(saved["model"])
+    except (RuntimeError, KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"{path}: not an AEPM weights file ({str(error).splitlines()[0][:120]})") from None
+    return model.eval()
+
+
+def sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

@@ -1,0 +1,114 @@
+"""Model inputs from recordings: per-file token arrays and random batches of windows.
+
+A recording becomes an array of tokens (F, T, 3) at the model rate plus the right-knee flexion in
+degrees per frame. Windows of ``n_frames`` consecutive frames never cross a file boundary.
+"""
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from imu_pose.canonical import segment_orientations
+from imu_pose.datasets import DatasetFile
+from imu_pose.presets import PAPER_KNEE_INDEX, PRESETS, joint_tokens, knee_flexion_deg, paper_tokens
+from imu_pose.recording import load_recording
+from imu_pose.resample import resample
+
+MODEL_RATE_HZ = 50.0
+
+
+@dataclass(frozen=True)
+class TokenTrack:
+    """One recording's tokens and knee truth at the model rate."""
+
+    source: str
+    category: str
+    tokens: np.ndarray  # (F, T, 3) float32, knee unmasked
+    knee_flexion_deg: np.ndarray  # (F,)
+
+
+def knee_index(preset: str) -> int:
+    return PAPER_KNEE_INDEX if preset == "paper" else PRESETS[preset].knee_index
+
+
+def n_tokens(preset: str) -> int:
+    return 16 if preset == "paper" else PRESETS[preset].n_tokens
+
+
+def flexion_from_knee_token(knee: np.ndarray, preset: str) -> np.ndarray:
+    """Knee flexion (deg) from knee tokens (..., 3): the negated first exp-map component of the
+    Human3.6M file for ``paper``, else the Grood-Suntay X angle of the canonical rotation vector."""
+    if preset == "paper":
+        return -np.degrees(knee[..., 0])
+    flat = knee.reshape(-1, 3)
+    return Rotation.from_rotvec(flat).as_euler("XZY", degrees=True)[:, 0].reshape(knee.shape[:-1])
+
+
+def knee_euler_from_token(knee: np.ndarray, preset: str) -> np.ndarray:
+    """(..., 3) Grood-Suntay angles in degrees (flexion, ab/adduction, rotation) of knee tokens."""
+    flat = knee.reshape(-1, 3).astype(np.float64)
+    rotation = Rotation.from_rotvec(-flat if preset == "paper" else flat)
+    return rotation.as_euler("XZY", degrees=True).reshape(*knee.shape[:-1], 3)
+
+
+def track_from_file(
+    file: DatasetFile | Path, preset: str, format: str | None = None, rig: str | None = None
+) -> TokenTrack:
+    """Tokens of one recording (a shared-data file, or a path with its format and rig)."""
+    if isinstance(file, DatasetFile):
+        recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+        category = file.category
+    else:
+        if format is None:
+            raise ValueError("a plain path needs its format")
+        recording = load_recording(file, format, rig)
+        category = re.sub(r"_\d+$", "", re.sub(r"\.(txt|bvh)(\.(gz|xz))?$", "", Path(file).name))
+    motion = recording.motion
+    if preset == "paper":
+        if motion.raw_expmap is None or motion.format != "h36m" or motion.rate_hz != MODEL_RATE_HZ:
+            raise ValueError(f"{motion.source}: the paper preset reads 50 Hz Human3.6M exp-map files only")
+        tokens = paper_tokens(motion.raw_expmap)
+        flexion = flexion_from_knee_token(tokens[:, PAPER_KNEE_INDEX], "paper")
+    else:
+        orientations = segment_orientations(resample(motion, MODEL_RATE_HZ), recording.rig)
+        tokens = joint_tokens(orientations, PRESETS[preset])
+        flexion = knee_flexion_deg(orientations)
+    return TokenTrack(motion.source, category, tokens.astype(np.float32), flexion)
+
+
+class WindowSampler:
+    """Random batches of windows drawn from several tracks, reproducible from a seed."""
+
+    def __init__(self, tracks: list[TokenTrack], n_frames: int) -> None:
+        usable = [t for t in tracks if len(t.tokens) >= n_frames]
+        if not usable:
+            raise ValueError(f"no recording has {n_frames} frames")
+        self.n_frames = n_frames
+        self.tokens = np.concatenate([t.tokens for t in usable])  # (ΣF, T, 3)
+        starts, offset = [], 0
+        for track in usable:
+            starts.append(offset + np.arange(len(track.tokens) - n_frames + 1))
+            offset += len(track.tokens)
+        self.starts = np.concatenate(starts)  # first frame of every window
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def epoch(self, seed: int, n_windows: int, batch_size: int) -> list[np.ndarray]:
+        """Window starts for one epoch, in batches: ``n_windows`` drawn without replacement."""
+        rng = np.random.default_rng(seed)
+        chosen = rng.permutation(len(self.starts))[: min(n_windows, len(self.starts))]
+        return [self.starts[chosen[i : i + batch_size]] for i in range(0, len(chosen), batch_size)]
+
+    def gather(self, starts: np.ndarray) -> np.ndarray:
+        """(B, F, T, 3) windows beginning at ``starts``."""
+        return self.tokens[starts[:, None] + np.arange(self.n_frames)]
+
+
+def token_statistics(tracks: list[TokenTrack], floor: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """Per-token, per-channel mean and standard deviation (floored) of the training tokens."""
+    stacked = np.concatenate([t.tokens for t in tracks]).astype(np.float64)
+    return stacked.mean(axis=0), np.maximum(stacked.std(axis=0), floor)

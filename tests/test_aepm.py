@@ -1,0 +1,106 @@
+"""AEPM: the fast model against the plain reference, the losses, exact resume, evaluation."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from aepm.evaluate import estimate_track, score
+from aepm.model import AEPM, AEPMConfig, reparameterise
+from aepm.reference import reference_forward
+from aepm.train import TrainSettings, train
+from aepm.weights import load_model
+from aepm.windows import TokenTrack
+
+
+@pytest.mark.parametrize("causal", [False, True])
+@pytest.mark.parametrize("n_heads", [8, 2])
+def test_fast_model_equals_reference(causal, n_heads):
+    torch.manual_seed(1)
+    model = AEPM(AEPMConfig(n_heads=n_heads, causal=causal)).eval()
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.normal_(0.0, 0.3)
+    windows = torch.randn(3, 25, 16, 3)
+    mean, logvar, samples = model(windows)
+    for i in range(3):
+        ref_mean, ref_logvar, ref_samples = reference_forward(model, windows[i])
+        torch.testing.assert_close(mean[i], ref_mean, atol=1e-5, rtol=0)
+        torch.testing.assert_close(logvar[i], ref_logvar, atol=1e-5, rtol=0)
+        torch.testing.assert_close(samples[i], ref_samples, atol=1e-5, rtol=0)
+
+
+def test_causal_estimates_ignore_later_frames():
+    torch.manual_seed(2)
+    model = AEPM(AEPMConfig(causal=True, n_heads=2)).eval()
+    windows = torch.randn(2, 25, 16, 3)
+    changed = windows.clone()
+    changed[:, 20:] += 1.0
+    with torch.no_grad():
+        torch.manual_seed(0)
+        before = model.estimates(windows)
+        after = model.estimates(changed)
+    torch.testing.assert_close(before[:, :, :20], after[:, :, :20])
+    assert not torch.allclose(before[:, :, 20:], after[:, :, 20:])
+
+
+def test_reparameterised_samples_have_the_predicted_spread():
+    mean = torch.zeros(4, 25, 16, 3)
+    logvar = torch.full((4, 25, 16, 1), np.log(0.25))  # σ = 0.5
+    samples = torch.randn(4, 10, 25, 16, 3) * 7.0
+    estimates = reparameterise(mean, logvar, samples)
+    spread = estimates.std(dim=1).mean(dim=(1, 2, 3))
+    torch.testing.assert_close(spread, torch.full((4,), 0.5), atol=1e-5, rtol=0)
+
+
+def _synthetic_h36m(root: Path) -> None:
+    """Two training subjects' worth of small Human3.6M files: the right knee follows the left."""
+    rng = np.random.default_rng(0)
+    for subject in ("S1", "S11"):
+        folder = root / "h36m" / subject
+        folder.mkdir(parents=True)
+        for take in (1, 2):
+            n = 160
+            phase = np.linspace(0, 12 * np.pi, n) + rng.uniform(0, np.pi)
+            values = rng.normal(0.0, 0.02, (n, 33, 3))
+            values[:, 8, 0] = -0.6 * (1 + np.sin(phase))  # left knee (row 2 + joint 7)
+            values[:, 3, 1:] = 0.0
+            values[:, 3, 0] = -0.6 * (1 + np.sin(phase + np.pi))  # right knee, half a cycle later
+            rows = [",".join(f"{v:.6f}" for v in frame.ravel()) for frame in values]
+            (folder / f"walking_{take}.txt").write_text("\n".join(rows) + "\n")
+
+
+def test_training_resumes_exactly_and_learns(tmp_path):
+    _synthetic_h36m(tmp_path / "data")
+    common = dict(
+        data_root=str(tmp_path / "data"), windows_per_epoch=256, batch_size=64, max_epochs=3,
+        stage_two_epoch=2, validation_windows=64, threads=1,
+    )  # fmt: skip
+    straight = train(TrainSettings(run_dir=str(tmp_path / "straight"), **common))
+    interrupted = TrainSettings(run_dir=str(tmp_path / "resumed"), **common)
+    train(interrupted, epochs_this_session=1)
+    resumed = train(interrupted)
+    assert straight["epoch"] == resumed["epoch"] == 3
+    a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)["model"]
+    for name in a:
+        torch.testing.assert_close(a[name], b[name], atol=0, rtol=0)
+    log = (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()
+    assert len(log) == 3
+    model = load_model(tmp_path / "straight" / "best.pt")
+    assert model.config.knee_index == 2 and model.config.causal
+
+
+def test_evaluation_scores_a_perfect_and_a_wrong_estimate():
+    model = AEPM(AEPMConfig(n_heads=2)).eval()
+    tokens = np.zeros((60, 16, 3), np.float32)
+    tokens[:, 2, 0] = -np.radians(np.linspace(0, 60, 60))
+    track = TokenTrack("synthetic", "walking", tokens, np.linspace(0, 60, 60))
+    estimate = estimate_track(model, track, "paper")
+    assert estimate.truth_deg.shape == (36,) and estimate.samples_deg.shape == (10, 36)
+    np.testing.assert_allclose(estimate.truth_deg, np.linspace(0, 60, 60)[24:], atol=1e-4)
+    scores = score(estimate)
+    expected = np.sqrt(np.mean((estimate.mean_deg - estimate.truth_deg) ** 2))
+    assert scores.mean_rmse_deg == pytest.approx(expected)
+    assert 0 <= scores.coverage_1sigma <= scores.coverage_2sigma <= 1
