@@ -9,6 +9,7 @@ This is the fast implementation we train and serve with (fused scaled-dot-produc
 Shapes: B windows, F frames, T tokens, D embedding, N samples.
 """
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import torch
@@ -31,6 +32,8 @@ class AEPMConfig:
     # The paper attends over the whole window; causal temporal attention makes every frame's
     # output an estimate from past frames only, so each frame of a window trains the protocol.
     causal: bool = False
+    # False computes attention step by step as the paper's code does (for benchmarks only).
+    fused_attention: bool = True
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -47,27 +50,37 @@ class Mlp(nn.Module):
 
 
 class Attention(nn.Module):
-    def __init__(self, dim: int, n_heads: int, causal: bool = False) -> None:
+    def __init__(self, dim: int, n_heads: int, causal: bool = False, fused: bool = True) -> None:
         super().__init__()
         self.n_heads = n_heads
         self.causal = causal
+        self.fused = fused
         self.qkv = nn.Linear(dim, 3 * dim)
         self.proj = nn.Linear(dim, dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, n, d = x.shape  # (sequences, length, D)
         qkv = self.qkv(x).view(b, n, 3, self.n_heads, d // self.n_heads).permute(2, 0, 3, 1, 4)
-        out = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2], is_causal=self.causal)  # (b, h, n, D/h)
+        q, k, v = qkv[0], qkv[1], qkv[2]  # (b, heads, n, D/heads)
+        if self.fused:
+            out = F.scaled_dot_product_attention(q, k, v, is_causal=self.causal)
+        else:
+            scores = q @ k.transpose(-2, -1) * (d // self.n_heads) ** -0.5  # (b, heads, n, n)
+            if self.causal:
+                scores = scores.masked_fill(torch.ones(n, n, dtype=torch.bool).triu(1), float("-inf"))
+            out = scores.softmax(dim=-1) @ v
         return self.proj(out.transpose(1, 2).reshape(b, n, d))
 
 
 class Block(nn.Module):
     """Pre-norm transformer block: attention then MLP, each residual with stochastic depth."""
 
-    def __init__(self, dim: int, n_heads: int, mlp_ratio: float, drop_path: float, causal: bool = False) -> None:
+    def __init__(
+        self, dim: int, n_heads: int, mlp_ratio: float, drop_path: float, causal: bool = False, fused: bool = True
+    ) -> None:
         super().__init__()
         self.norm1 = nn.LayerNorm(dim, eps=1e-6)
-        self.attn = Attention(dim, n_heads, causal)
+        self.attn = Attention(dim, n_heads, causal, fused)
         self.norm2 = nn.LayerNorm(dim, eps=1e-6)
         self.mlp = Mlp(dim, int(dim * mlp_ratio))
         self.drop_path = drop_path
@@ -106,10 +119,9 @@ class AEPM(nn.Module):
         self.spatial_pos = nn.Parameter(torch.zeros(1, config.n_tokens, d))
         self.temporal_pos = nn.Parameter(torch.zeros(1, config.n_frames, d))
         rates = torch.linspace(0, config.drop_path, config.depth).tolist()
-        self.spatial_blocks = nn.ModuleList(Block(d, config.n_heads, config.mlp_ratio, r) for r in rates)
-        self.temporal_blocks = nn.ModuleList(
-            Block(d, config.n_heads, config.mlp_ratio, r, config.causal) for r in rates
-        )
+        heads, ratio, fused = config.n_heads, config.mlp_ratio, config.fused_attention
+        self.spatial_blocks = nn.ModuleList(Block(d, heads, ratio, r, False, fused) for r in rates)
+        self.temporal_blocks = nn.ModuleList(Block(d, heads, ratio, r, config.causal, fused) for r in rates)
         self.spatial_norm = nn.LayerNorm(d, eps=1e-6)
         self.temporal_norm = nn.LayerNorm(d, eps=1e-6)
         c = config.in_channels
@@ -126,11 +138,14 @@ class AEPM(nn.Module):
     def denormalise(self, x: torch.Tensor) -> torch.Tensor:
         return x * self.input_std + self.input_mean
 
-    def encode(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, F, T, C) normalised tokens -> (B, F, T, D) features."""
+    def encode(self, x: torch.Tensor, spatial_hook: Callable[[int, torch.Tensor], None] | None = None) -> torch.Tensor:
+        """(B, F, T, C) normalised tokens -> (B, F, T, D) features; ``spatial_hook(layer, h)`` sees
+        each spatial block's input (B·F, T, D), for the attention analysis."""
         b, f, t, _ = x.shape
         h = self.embed(x).reshape(b * f, t, -1) + self.spatial_pos  # (B·F, T, D)
         for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
+            if spatial_hook is not None:
+                spatial_hook(layer, h)
             h = self.spatial_norm(spatial(h))
             h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F, D)
             if layer == 0:

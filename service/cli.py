@@ -10,6 +10,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from aepm.attention import knee_attention, write_attention
 from aepm.evaluate import estimate_track, score
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
 from aepm.train import TrainSettings, train
@@ -100,6 +101,17 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _attention(args: argparse.Namespace) -> int:
+    model = load_model(args.weights or default_weights(args.sensors))
+    for path in args.files:
+        known = describe(path)
+        file = known if known and known.format == args.format and args.rig is None else None
+        track = track_from_file(file or path, args.sensors, None if file else args.format, rig=args.rig)
+        json_path, png_path = write_attention(knee_attention(model, track), args.sensors, str(path), args.out)
+        print(f"{path}: {json_path}, {png_path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="kneestream", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -138,6 +150,15 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--report", type=Path, required=True, help="OUT.json (a .md table goes beside it)")
     evaluate.add_argument("--figures", type=Path, help="folder for the per-file PNGs (default: beside the report)")
     evaluate.set_defaults(run=_evaluate)
+
+    attention = commands.add_parser("attention", help="where the masked knee looks: spatial attention per layer")
+    attention.add_argument("files", nargs="+", type=Path)
+    attention.add_argument("--format", required=True, choices=FORMATS)
+    attention.add_argument("--rig", help="BVH rig: a built-in name or a mapping file")
+    attention.add_argument("--sensors", default="paper", choices=("paper", "full", "sparse8", "legs4"))
+    attention.add_argument("--weights", type=Path, help="default: the shipped model of the preset")
+    attention.add_argument("--out", type=Path, default=Path("attention"), help="folder for JSON and PNG")
+    attention.set_defaults(run=_attention)
 
     demo = commands.add_parser("demo", help="show what kneestream does on the shared recordings")
     demo.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")

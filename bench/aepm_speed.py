@@ -1,0 +1,72 @@
+"""AEPM speed on this machine: the paper-faithful eager model against our fast path, side by side.
+
+Training throughput (windows/s, batch 128, 2 threads) at the paper's model size: embedding 32,
+4 layers, 10 samples, 25 frames, 16 tokens. "paper" is the paper's configuration run eagerly as
+its code does (8 heads, attention computed step by step, decoders and loss on every frame); "fast"
+is what `kneestream train` runs (fused attention, our head count, causal temporal attention).
+Then one-window streaming inference latency on one thread.
+
+    python bench/aepm_speed.py [--steps 20]
+"""
+
+import argparse
+import statistics
+import time
+
+import torch
+
+from aepm.model import AEPM, AEPMConfig
+from aepm.train import TrainSettings, loss_weights, window_loss
+
+PAPER = AEPMConfig(n_heads=8, causal=False, fused_attention=False)
+FAST = TrainSettings().model_config()
+
+
+def training_windows_per_s(config: AEPMConfig, steps: int, batch_size: int = 128) -> float:
+    torch.manual_seed(0)
+    model = AEPM(config).train()
+    optimizer = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    weights = loss_weights(config, TrainSettings())
+    windows = torch.randn(batch_size, config.n_frames, config.n_tokens, config.in_channels)
+    timings = []
+    for step in range(steps + 2):
+        started = time.perf_counter()
+        loss = window_loss(model, windows, weights, best_of_n=step % 2 == 1)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if step >= 2:  # the first steps warm up allocators and kernels
+            timings.append(time.perf_counter() - started)
+    return batch_size / statistics.median(timings)
+
+
+@torch.no_grad()
+def streaming_latency_ms(config: AEPMConfig, repeats: int = 200) -> float:
+    model = AEPM(config).eval()
+    window = torch.randn(1, config.n_frames, config.n_tokens, config.in_channels)
+    timings = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        model.estimates(model.normalise(window))
+        timings.append(time.perf_counter() - started)
+    return 1e3 * statistics.median(timings[10:])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20)
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    paper_rate = training_windows_per_s(PAPER, args.steps)
+    fast_rate = training_windows_per_s(FAST, args.steps)
+    torch.set_num_threads(1)
+    paper_ms = streaming_latency_ms(PAPER)
+    fast_ms = streaming_latency_ms(FAST)
+    print(f"fast path: {FAST}")
+    print("                          paper-faithful     fast   ratio")
+    print(f"training (windows/s, 2t)  {paper_rate:14.0f} {fast_rate:8.0f} {fast_rate / paper_rate:6.2f}x")
+    print(f"streaming (ms/window, 1t) {paper_ms:14.2f} {fast_ms:8.2f} {paper_ms / fast_ms:6.2f}x")
+
+
+if __name__ == "__main__":
+    main()
