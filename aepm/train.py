@@ -39,8 +39,9 @@ class TrainSettings:
     data_root: str = "../shared/data"
     run_dir: str = "runs/paper"
     seed: int = 0
-    batch_size: int = 128
-    lr: float = 1e-3
+    batch_size: int = 64  # on 2 cores throughput hardly depends on it: smaller means more updates
+    lr: float = 2e-3
+    warmup_epochs: int = 1
     weight_decay: float = 0.01
     max_epochs: int = 40
     windows_per_epoch: int = 32768
@@ -50,6 +51,7 @@ class TrainSettings:
     last_frame_weight: float = 4.0
     n_heads: int = 2
     causal: bool = True
+    drop_path: float = 0.0  # the paper's 0.2 slows learning in a run this short
     threads: int = 2
     max_minutes: float = 0.0  # stop cleanly (resumable) after this wall time; 0: no limit
     validation_windows: int = 8192
@@ -58,7 +60,7 @@ class TrainSettings:
     def model_config(self) -> AEPMConfig:
         return AEPMConfig(
             n_tokens=n_tokens(self.preset), knee_index=knee_index(self.preset), n_heads=self.n_heads,
-            causal=self.causal,
+            causal=self.causal, drop_path=self.drop_path,
         )  # fmt: skip
 
 
@@ -181,13 +183,14 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             break
         best_of_n = epoch >= settings.stage_two_epoch
         lr = settings.lr * 0.5 * (1 + math.cos(math.pi * epoch / settings.max_epochs))
-        for group in optimizer.param_groups:
-            group["lr"] = lr
         batches = sampler.epoch(settings.seed * 1_000_003 + epoch, settings.windows_per_epoch, settings.batch_size)
         progress = _Progress(sum(len(b) for b in batches), f"epoch {epoch} stage {2 if best_of_n else 1}")
         epoch_start, done, losses = time.perf_counter(), 0, []
         model.train()
-        for starts in batches:
+        for step, starts in enumerate(batches):
+            warmup = min(1.0, (epoch + step / len(batches)) / settings.warmup_epochs) if settings.warmup_epochs else 1.0
+            for group in optimizer.param_groups:
+                group["lr"] = lr * warmup
             loss = window_loss(model, torch.from_numpy(sampler.gather(starts)), weights, best_of_n)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

@@ -104,3 +104,15 @@ def test_evaluation_scores_a_perfect_and_a_wrong_estimate():
     expected = np.sqrt(np.mean((estimate.mean_deg - estimate.truth_deg) ** 2))
     assert scores.mean_rmse_deg == pytest.approx(expected)
     assert 0 <= scores.coverage_1sigma <= scores.coverage_2sigma <= 1
+
+
+def test_canonical_preset_tracks(data_root):
+    from aepm.windows import flexion_from_knee_token, track_from_file
+    from imu_pose.datasets import describe
+
+    file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
+    for preset, tokens in (("full", 13), ("sparse8", 9), ("legs4", 5)):
+        track = track_from_file(file, preset)
+        assert track.tokens.shape == (int(316 / 120 * 50) + 1, tokens, 3)
+        flexion = flexion_from_knee_token(track.tokens[:, tokens - 1].astype(float), preset)
+        np.testing.assert_allclose(flexion, track.knee_flexion_deg, atol=1e-3)

@@ -1,0 +1,69 @@
+"""Ship a trained run as ``aepm/weights/<preset>.pt`` with its card ``<preset>.json``.
+
+    python scripts/ship_weights.py RUN_DIR PRESET REPORT.json
+
+The weights file holds the model config and state dict only (tensors, loadable with
+``weights_only=True``); the card records how the run was made (its settings, i.e. the command's
+flags, data, seed), how long it trained, and the evaluation figures of REPORT.json, which must be
+``kneestream evaluate`` of these weights on Human3.6M S5.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+from aepm.weights import WEIGHTS_DIR, sha256
+
+
+def main() -> int:
+    if len(sys.argv) != 4:
+        print(__doc__, file=sys.stderr)
+        return 2
+    run_dir, preset, report_path = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3])
+    best = torch.load(run_dir / "best.pt", weights_only=True)
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    report = json.loads(report_path.read_text())
+    settings = checkpoint["settings"]
+    if settings["preset"] != preset or report["sensors"] != preset:
+        print(f"run or report is not of preset {preset}", file=sys.stderr)
+        return 2
+    WEIGHTS_DIR.mkdir(exist_ok=True)
+    weights_path = WEIGHTS_DIR / f"{preset}.pt"
+    torch.save({"config": best["config"], "model": best["model"]}, weights_path)
+    if report["weights"]["sha256"] != sha256(weights_path):
+        print("the report was made with other weights: evaluate the run's best.pt first", file=sys.stderr)
+        weights_path.unlink()
+        return 2
+    flags = {k: v for k, v in settings.items() if k not in ("data_root", "threads", "max_minutes")}
+    metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    card = {
+        "preset": preset,
+        "command": f"kneestream train --sensors {preset} --seed {settings['seed']} (settings below; "
+        "resumed across sessions with the same command)",
+        "settings": flags,
+        "data": "../shared/data, splits in aepm/splits.toml (train split; validation for early stopping)",
+        "seed": settings["seed"],
+        "epochs_trained": checkpoint["state"]["epoch"],
+        "best_epoch": checkpoint["state"]["best_epoch"],
+        "best_validation_rmse_deg": checkpoint["state"]["best_rmse_deg"],
+        "training_wall_s": checkpoint["state"]["wall_s"],
+        "windows_per_epoch": settings["windows_per_epoch"],
+        "final_training_windows_per_s": metrics[-1]["windows_per_s"],
+        "evaluation": {
+            "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {preset} "
+            "--report REPORT.json",
+            "overall": report["overall"],
+            "categories": report["categories"],
+        },
+        "sha256": sha256(weights_path),
+        "size_bytes": weights_path.stat().st_size,
+    }
+    weights_path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
+    print(f"{weights_path} ({card['size_bytes']} bytes) and its card")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""Every shipped model loads safely and still scores what its card says on S5 walking."""
+
+import json
+
+import pytest
+
+from aepm.evaluate import average, estimate_track, score
+from aepm.weights import WEIGHTS_DIR, load_model, sha256
+from aepm.windows import track_from_file
+from imu_pose.datasets import describe
+
+
+@pytest.mark.parametrize("preset", ["paper", "full", "sparse8", "legs4"])
+def test_shipped_model_matches_its_card(data_root, preset):
+    weights = WEIGHTS_DIR / f"{preset}.pt"
+    if not weights.exists():
+        pytest.skip(f"no shipped {preset} model yet")
+    card = json.loads(weights.with_suffix(".json").read_text())
+    assert card["sha256"] == sha256(weights)
+    assert weights.stat().st_size < 2_000_000
+    model = load_model(weights)
+    scores = []
+    for name in ("walking_1", "walking_2"):
+        file = describe(data_root / f"h36m/S5/{name}.txt.xz")
+        scores.append(score(estimate_track(model, track_from_file(file, preset), preset)).as_dict())
+    walking = average(scores)
+    expected = card["evaluation"]["categories"]["walking"]["mean_rmse_deg"]
+    assert walking["mean_rmse_deg"] == pytest.approx(expected, abs=0.01)
