@@ -16,9 +16,12 @@ from aepm.report import build_report, figure_name, markdown_table, plot_track, w
 from aepm.train import TrainSettings, train
 from aepm.weights import default_weights, load_model, sha256
 from aepm.windows import MODEL_RATE_HZ, track_from_file
+from imu_pose.broad import benchmark
+from imu_pose.broad import table as orientation_table
 from imu_pose.datasets import default_data_root, describe
 from imu_pose.errors import MotionFileError
 from imu_pose.inspection import summarise
+from imu_pose.orientation import OrientationSettings
 from imu_pose.recording import FORMATS, load_recording
 from service.demo import run_demo
 
@@ -112,6 +115,16 @@ def _attention(args: argparse.Namespace) -> int:
     return 0
 
 
+def _orientation(args: argparse.Namespace) -> int:
+    report = benchmark(args.files, OrientationSettings())
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(json.dumps(report, indent=2))
+    print("9-axis orientation RMSE (deg) over the motion phases")
+    print(orientation_table(report))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="kneestream", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -159,6 +172,11 @@ def build_parser() -> argparse.ArgumentParser:
     attention.add_argument("--weights", type=Path, help="default: the shipped model of the preset")
     attention.add_argument("--out", type=Path, default=Path("attention"), help="folder for JSON and PNG")
     attention.set_defaults(run=_attention)
+
+    orientation = commands.add_parser("orientation", help="front-end accuracy on BROAD trials (.mat)")
+    orientation.add_argument("files", nargs="+", type=Path)
+    orientation.add_argument("--report", type=Path, help="OUT.json")
+    orientation.set_defaults(run=_orientation)
 
     demo = commands.add_parser("demo", help="show what kneestream does on the shared recordings")
     demo.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")

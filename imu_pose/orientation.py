@@ -1,0 +1,82 @@
+"""Orientation filter front end: VQF (Laidig & Seel, Information Fusion 2023), batch or streaming.
+
+Why VQF: on the BROAD benchmark of real IMU recordings with optical truth it is the most accurate
+published filter (2.9 deg average against 4.96 deg for tuned Madgwick), it estimates gyroscope bias
+at rest and in motion, rejects magnetic disturbances, and its maintained C++ core runs far faster
+than real time from Python. x-io Fusion (imufusion) is the other well-kept choice; it has no
+motion bias estimation.
+
+Quaternions here are [w, x, y, z], sensor-to-earth, earth frame ENU (x east, y north, z up), as
+VQF and BROAD give them.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from vqf import VQF
+
+
+@dataclass(frozen=True)
+class OrientationSettings:
+    """VQF parameters kneestream changes; everything else is VQF's default."""
+
+    tau_acc_s: float = 3.0  # VQF default
+    tau_mag_s: float = 9.0  # VQF default
+    mag_disturbance_rejection: bool = True
+    rest_bias_estimation: bool = True
+    motion_bias_estimation: bool = True
+
+    def vqf_params(self) -> dict:
+        return {
+            "tauAcc": self.tau_acc_s, "tauMag": self.tau_mag_s,
+            "magDistRejectionEnabled": self.mag_disturbance_rejection,
+            "restBiasEstEnabled": self.rest_bias_estimation, "motionBiasEstEnabled": self.motion_bias_estimation,
+        }  # fmt: skip
+
+
+class OrientationFilter:
+    """One sensor's filter state; feed it samples one at a time or in batches, in time order."""
+
+    def __init__(self, rate_hz: float, *, use_mag: bool = True, settings: OrientationSettings | None = None) -> None:
+        if not np.isfinite(rate_hz) or rate_hz <= 0:
+            raise ValueError(f"sample rate must be positive, got {rate_hz}")
+        self.rate_hz = rate_hz
+        self.use_mag = use_mag
+        self.settings = settings or OrientationSettings()
+        self._vqf = VQF(1.0 / rate_hz, **self.settings.vqf_params())
+
+    def update_batch(self, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, mag: np.ndarray | None = None) -> np.ndarray:
+        """(N, 4) orientations after each of N samples; ``mag`` is ignored without ``use_mag``."""
+        gyr = np.ascontiguousarray(gyr_rad_s, dtype=np.float64)
+        acc = np.ascontiguousarray(acc_m_s2, dtype=np.float64)
+        if self.use_mag:
+            if mag is None:
+                raise ValueError("this filter uses the magnetometer: give mag samples or use_mag=False")
+            out = self._vqf.updateBatch(gyr, acc, np.ascontiguousarray(mag, dtype=np.float64))
+            return out["quat9D"]
+        return self._vqf.updateBatch(gyr, acc)["quat6D"]
+
+    def update(self, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, mag: np.ndarray | None = None) -> np.ndarray:
+        """(4,) orientation after one sample."""
+        gyr = np.ascontiguousarray(gyr_rad_s, dtype=np.float64)
+        acc = np.ascontiguousarray(acc_m_s2, dtype=np.float64)
+        if self.use_mag:
+            if mag is None:
+                raise ValueError("this filter uses the magnetometer: give mag samples or use_mag=False")
+            self._vqf.update(gyr, acc, np.ascontiguousarray(mag, dtype=np.float64))
+            return self._vqf.getQuat9D()
+        self._vqf.update(gyr, acc)
+        return self._vqf.getQuat6D()
+
+
+def estimate(
+    gyr_rad_s: np.ndarray,
+    acc_m_s2: np.ndarray,
+    mag: np.ndarray | None,
+    rate_hz: float,
+    *,
+    use_mag: bool = True,
+    settings: OrientationSettings | None = None,
+) -> np.ndarray:
+    """(N, 4) sensor-to-earth quaternions [w, x, y, z], ENU, for a whole recording of one sensor."""
+    return OrientationFilter(rate_hz, use_mag=use_mag, settings=settings).update_batch(gyr_rad_s, acc_m_s2, mag)
