@@ -1,0 +1,56 @@
+"""Calibration and the whole IMU front end on synthetic suits, against the mocap truth."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from imu_pose.calibration import CalibrationError
+from imu_pose.canonical import segment_orientations
+from imu_pose.front_end import run_front_end
+from imu_pose.noise import NOISE_PROFILES
+from imu_pose.presets import PRESETS, joint_tokens
+from imu_pose.recording import load_recording
+from imu_pose.resample import resample
+from imu_pose.synthetic import synthesize
+
+
+def _true_facing_deg(truth) -> float:
+    pelvis = truth.quats[0, 0]
+    heading = np.degrees(2 * np.arctan2(pelvis[1], pelvis[3]))
+    return (heading + 360.0) % 360.0 - 180.0  # the T-pose faces the first frame's heading
+
+
+@pytest.mark.parametrize("preset", ["full", "legs4"])
+def test_imu_joint_angles_follow_the_mocap(data_root, preset):
+    recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
+    segments = PRESETS[preset].segments
+    suit = synthesize(recording, segments, noise=NOISE_PROFILES["mems"], seed=3)
+    truth = segment_orientations(resample(recording.motion, 50.0), recording.rig)
+    frame_times = suit.motion_start_s + np.arange(truth.n_frames) / 50.0
+    result = run_front_end(suit.streams, suit.rate_hz, (0.5, 2.9), frame_times)
+    facing_error = (np.degrees(result.calibration.facing_rad) - _true_facing_deg(truth) + 180) % 360 - 180
+    assert abs(facing_error) < 10.0
+    # The right shank has no sensor: take it from the truth to form the same tokens.
+    orientations = replace(
+        result.orientations,
+        rate_hz=50.0,
+        segments=(*result.orientations.segments, "r_shank"),
+        quats=np.concatenate([result.orientations.quats, truth.quats[:, [truth.segments.index("r_shank")]]], axis=1),
+    )
+    from_imu, from_mocap = joint_tokens(orientations, PRESETS[preset]), joint_tokens(truth, PRESETS[preset])
+    for token in range(1, PRESETS[preset].n_tokens - 1):
+        error = (
+            Rotation.from_rotvec(from_imu[:, token]).inv() * Rotation.from_rotvec(from_mocap[:, token])
+        ).magnitude()
+        assert np.degrees(np.sqrt(np.mean(error**2))) < 8.0, PRESETS[preset].token_names[token]
+
+
+def test_movement_during_calibration_is_refused(data_root):
+    recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
+    suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=3)
+    with pytest.raises(CalibrationError, match=r"moved during calibration \(gyro rms"):
+        run_front_end(suit.streams, suit.rate_hz, (2.5, 4.5), np.array([5.0]))  # spans the walk's start
+    with pytest.raises(CalibrationError, match="still pose too short"):
+        run_front_end(suit.streams, suit.rate_hz, (0.5, 1.0), np.array([5.0]))
