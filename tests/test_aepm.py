@@ -116,3 +116,36 @@ def test_canonical_preset_tracks(data_root):
         assert track.tokens.shape == (int(316 / 120 * 50) + 1, tokens, 3)
         flexion = flexion_from_knee_token(track.tokens[:, tokens - 1].astype(float), preset)
         np.testing.assert_allclose(flexion, track.knee_flexion_deg, atol=1e-3)
+
+
+def test_evaluate_and_attention_commands_write_their_outputs(tmp_path):
+    import json
+
+    from service.cli import main
+
+    _synthetic_h36m(tmp_path / "data")
+    train(
+        TrainSettings(
+            data_root=str(tmp_path / "data"),
+            run_dir=str(tmp_path / "run"),
+            windows_per_epoch=128,
+            batch_size=64,
+            max_epochs=1,
+            validation_windows=32,
+            threads=1,
+        )
+    )
+    weights = tmp_path / "run" / "best.pt"
+    files = [str(tmp_path / "data/h36m/S1/walking_1.txt"), str(tmp_path / "data/h36m/S11/walking_2.txt")]
+    report = tmp_path / "out" / "report.json"
+    assert main(["evaluate", *files, "--format", "h36m", "--weights", str(weights), "--report", str(report)]) == 0
+    content = json.loads(report.read_text())
+    assert content["protocol"] == "last-frame" and content["weights"]["sha256"]
+    assert set(content["overall"]) >= {"mean_rmse_deg", "best_rmse_deg", "euler3_rmse_deg", "coverage_1sigma", "nll"}
+    assert content["categories"]["walking"]["n_frames"] == 2 * (160 - 24)
+    assert "| walking |" in report.with_suffix(".md").read_text()
+    assert len(list((tmp_path / "out" / "report").glob("*.png"))) == 2
+    out = tmp_path / "attention"
+    assert main(["attention", files[0], "--format", "h36m", "--weights", str(weights), "--out", str(out)]) == 0
+    layers = json.loads((out / "walking_1_attention.json").read_text())["layers"]
+    assert len(layers) == 4 and abs(sum(layers[0].values()) - 1.0) < 1e-5
