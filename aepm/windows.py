@@ -11,11 +11,14 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from imu_pose.canonical import segment_orientations
+from imu_pose.canonical import SegmentOrientations, segment_orientations
 from imu_pose.datasets import DatasetFile
+from imu_pose.front_end import run_front_end
+from imu_pose.noise import NoiseProfile
 from imu_pose.presets import PAPER_KNEE_INDEX, PRESETS, joint_tokens, knee_flexion_deg, paper_tokens
 from imu_pose.recording import load_recording
 from imu_pose.resample import resample
+from imu_pose.synthetic import synthesize
 
 MODEL_RATE_HZ = 50.0
 
@@ -54,6 +57,11 @@ def knee_euler_from_token(knee: np.ndarray, preset: str) -> np.ndarray:
     return rotation.as_euler("XZY", degrees=True).reshape(*knee.shape[:-1], 3)
 
 
+def _category(path: Path) -> str:
+    """A recording's category from its name: the stem without its take number."""
+    return re.sub(r"_\d+$", "", re.sub(r"\.(txt|bvh)(\.(gz|xz))?$", "", path.name))
+
+
 def track_from_file(
     file: DatasetFile | Path, preset: str, format: str | None = None, rig: str | None = None
 ) -> TokenTrack:
@@ -65,7 +73,7 @@ def track_from_file(
         if format is None:
             raise ValueError("a plain path needs its format")
         recording = load_recording(file, format, rig)
-        category = re.sub(r"_\d+$", "", re.sub(r"\.(txt|bvh)(\.(gz|xz))?$", "", Path(file).name))
+        category = _category(Path(file))
     motion = recording.motion
     if preset == "paper":
         if motion.raw_expmap is None or motion.format != "h36m" or motion.rate_hz != MODEL_RATE_HZ:
@@ -77,6 +85,40 @@ def track_from_file(
         tokens = joint_tokens(orientations, PRESETS[preset])
         flexion = knee_flexion_deg(orientations)
     return TokenTrack(motion.source, category, tokens.astype(np.float32), flexion)
+
+
+def track_from_imu(
+    file: DatasetFile | Path,
+    preset: str,
+    noise: NoiseProfile,
+    seed: int,
+    format: str | None = None,
+    rig: str | None = None,
+) -> TokenTrack:
+    """Tokens through the whole IMU front end: a synthetic suit made from the recording, VQF,
+    calibration on its still pose, joint angles; the knee truth stays the mocap's."""
+    if preset == "paper":
+        raise ValueError("the paper preset reads Human3.6M angles; IMU input needs full, sparse8 or legs4")
+    if isinstance(file, DatasetFile):
+        recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+        category = file.category
+    else:
+        if format is None:
+            raise ValueError("a plain path needs its format")
+        recording = load_recording(file, format, rig)
+        category = _category(Path(file))
+    truth = segment_orientations(resample(recording.motion, MODEL_RATE_HZ), recording.rig)
+    suit = synthesize(recording, PRESETS[preset].segments, noise=noise, seed=seed)
+    frame_times = suit.motion_start_s + np.arange(truth.n_frames) / MODEL_RATE_HZ
+    calibration_end = suit.motion_start_s - 1.1  # the still pose, less the move out of it
+    front = run_front_end(suit.streams, suit.rate_hz, (0.5, calibration_end), frame_times).orientations
+    # The right shank carries the prosthesis, not a sensor: its token is masked; the truth fills it.
+    shank = truth.quats[:, [truth.segments.index("r_shank")]]
+    orientations = SegmentOrientations(
+        MODEL_RATE_HZ, (*front.segments, "r_shank"), np.concatenate([front.quats, shank], axis=1)
+    )
+    tokens = joint_tokens(orientations, PRESETS[preset])
+    return TokenTrack(recording.motion.source, category, tokens.astype(np.float32), knee_flexion_deg(truth))
 
 
 class WindowSampler:

@@ -15,12 +15,13 @@ from aepm.evaluate import estimate_track, score
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
 from aepm.train import TrainSettings, train
 from aepm.weights import default_weights, load_model, sha256
-from aepm.windows import MODEL_RATE_HZ, track_from_file
+from aepm.windows import MODEL_RATE_HZ, track_from_file, track_from_imu
 from imu_pose.broad import benchmark
 from imu_pose.broad import table as orientation_table
 from imu_pose.datasets import default_data_root, describe
 from imu_pose.errors import MotionFileError
 from imu_pose.inspection import summarise
+from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationSettings
 from imu_pose.recording import FORMATS, load_recording
 from service.demo import run_demo
@@ -85,7 +86,13 @@ def _evaluate(args: argparse.Namespace) -> int:
     for path in _expand(args.data, args.format):
         known = describe(path)
         file = known if known and known.format == args.format and args.rig is None else None
-        track = track_from_file(file or path, args.sensors, None if file else args.format, rig=args.rig)
+        if args.input == "imu":
+            noise = NOISE_PROFILES[args.noise]
+            track = track_from_imu(
+                file or path, args.sensors, noise, args.seed, None if file else args.format, args.rig
+            )
+        else:
+            track = track_from_file(file or path, args.sensors, None if file else args.format, rig=args.rig)
         estimate = estimate_track(model, track, args.sensors)
         scores = score(estimate).as_dict()
         results[str(path)] = (track.category, scores)
@@ -96,7 +103,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     report = build_report(
-        results, estimator="aepm", sensors=args.sensors, input="angles",
+        results, estimator="aepm", sensors=args.sensors, input=args.input,
         weights={"path": str(weights), "sha256": sha256(weights)},
     )  # fmt: skip
     write_report(report, args.report)
@@ -156,7 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("data", nargs="+", type=Path, help="files or folders")
     evaluate.add_argument("--format", required=True, choices=FORMATS)
     evaluate.add_argument("--rig", help="BVH rig: a built-in name or a mapping file")
-    evaluate.add_argument("--input", default="angles", choices=("angles",), help="joint angles from mocap")
+    evaluate.add_argument(
+        "--input", default="angles", choices=("angles", "imu"), help="mocap joint angles, or synthetic IMUs"
+    )
+    evaluate.add_argument("--noise", default="mems", choices=tuple(NOISE_PROFILES), help="IMU noise (--input imu)")
+    evaluate.add_argument("--seed", type=int, default=0, help="sensor mounting and noise seed (--input imu)")
     evaluate.add_argument("--estimator", default="aepm", choices=("aepm",))
     evaluate.add_argument("--sensors", default="paper", choices=("paper", "full", "sparse8", "legs4"))
     evaluate.add_argument("--weights", type=Path, help="default: the shipped model of the preset")
