@@ -9,12 +9,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from imu_pose.calibration import Calibration, CalibrationSettings, calibrate, check_still
+from imu_pose.calibration import Calibration, CalibrationError, CalibrationSettings, calibrate, check_still
 from imu_pose.canonical import SegmentOrientations
 from imu_pose.orientation import OrientationFilter, OrientationSettings
 from imu_pose.synthetic import SensorStream
 
-FACING_WINDOW_S = 6.0  # the poses after the still one that tell the facing
+# The poses after the still one that tell the facing: the first span that does (a live stream
+# stays calibrating until then).
+FACING_WINDOWS_S = (6.0, 12.0, 24.0, 48.0)
 
 
 @dataclass(frozen=True)
@@ -49,7 +51,6 @@ def run_front_end(
     filtered = {s: _filtered(stream, rate_hz, use_mag, orientation_settings) for s, stream in streams.items()}
     start, end = still_span_s
     still_grid = np.arange(start, end, 1.0 / rate_hz)
-    motion_grid = np.arange(end, end + FACING_WINDOW_S, 1.0 / rate_hz)
 
     def wxyz(rotations: Rotation) -> np.ndarray:
         return rotations.as_quat()[:, [3, 0, 1, 2]]
@@ -62,7 +63,15 @@ def run_front_end(
         calibration_settings or CalibrationSettings(),
     )
     still = {s: wxyz(_on_grid(streams[s].t_s, r, still_grid)) for s, r in filtered.items()}
-    motion = {s: wxyz(_on_grid(streams[s].t_s, r, motion_grid)) for s, r in filtered.items()}
-    calibration = calibrate(still, motion, calibration_settings)
+    stream_end = min(st.t_s[-1] for st in streams.values())
+    for window_s in FACING_WINDOWS_S:
+        motion_grid = np.arange(end, min(end + window_s, stream_end), 1.0 / rate_hz)
+        motion = {s: wxyz(_on_grid(streams[s].t_s, r, motion_grid)) for s, r in filtered.items()}
+        try:
+            calibration = calibrate(still, motion, calibration_settings)
+            break
+        except CalibrationError:
+            if window_s == FACING_WINDOWS_S[-1] or end + window_s >= stream_end:
+                raise
     frames = {s: wxyz(_on_grid(streams[s].t_s, r, frame_times_s)) for s, r in filtered.items()}
     return FrontEndResult(calibration, calibration.segment_orientations(frames, 0.0))
