@@ -30,7 +30,9 @@ from aepm.windows import (
     track_from_file,
 )
 
-PRESET_DATASETS = {"paper": ("h36m",), "full": ("h36m", "cmu_expmap", "cmu_bvh", "bandai1")}
+# The paper preset reads Human3.6M only; the sensor presets train on every dataset.
+PRESET_DATASETS = {"paper": ("h36m",)}
+ALL_DATASETS = ("h36m", "cmu_expmap", "cmu_bvh", "bandai1")
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ class TrainSettings:
 
 
 def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
-    datasets = settings.datasets or PRESET_DATASETS.get(settings.preset, PRESET_DATASETS["full"])
+    datasets = settings.datasets or PRESET_DATASETS.get(settings.preset, ALL_DATASETS)
     files = split_files(settings.data_root, split, tuple(datasets))
     if not files:
         raise ValueError(f"no {split} files for {settings.preset} under {settings.data_root}")

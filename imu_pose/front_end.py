@@ -74,4 +74,5 @@ def run_front_end(
             if window_s == FACING_WINDOWS_S[-1] or end + window_s >= stream_end:
                 raise
     frames = {s: wxyz(_on_grid(streams[s].t_s, r, frame_times_s)) for s, r in filtered.items()}
-    return FrontEndResult(calibration, calibration.segment_orientations(frames, 0.0))
+    frame_rate_hz = 1.0 / float(np.median(np.diff(frame_times_s))) if len(frame_times_s) > 1 else 0.0
+    return FrontEndResult(calibration, calibration.segment_orientations(frames, frame_rate_hz))

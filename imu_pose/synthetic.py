@@ -25,6 +25,7 @@ from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 from imu_pose.canonical import SegmentOrientations, segment_orientations
 from imu_pose.noise import G_M_S2, NoiseProfile
 from imu_pose.recording import Recording
+from imu_pose.segments import TPOSE_BONE_DIRECTION
 
 GRAVITY_M_S2 = np.array([0.0, -G_M_S2, 0.0])
 FIELD_UT = 49.0
@@ -77,8 +78,6 @@ class SyntheticSuit:
 def random_mounts(segments: tuple[str, ...], seed: int) -> dict[str, Mount]:
     """Any orientation; 5-20 cm down the bone, 3-6 cm off its axis (on the skin)."""
     rng = np.random.default_rng(seed)
-    from imu_pose.segments import TPOSE_BONE_DIRECTION
-
     mounts = {}
     for segment in segments:
         bone = np.array(TPOSE_BONE_DIRECTION[segment], dtype=float)
