@@ -42,12 +42,13 @@ class TrainSettings:
     run_dir: str = "runs/paper"
     seed: int = 0
     batch_size: int = 64  # on 2 cores throughput hardly depends on it: smaller means more updates
-    lr: float = 2e-3
+    lr: float = 1e-3
     warmup_epochs: int = 1
+    grad_clip: float = 1.0  # gradient-norm clip: pre-norm transformers spike without it
     weight_decay: float = 0.01
-    max_epochs: int = 40
+    max_epochs: int = 24
     windows_per_epoch: int = 32768
-    stage_two_epoch: int = 16  # first epoch of best-of-N
+    stage_two_epoch: int = 12  # first epoch of best-of-N
     patience: int = 8  # epochs without a better validation RMSE before stopping
     knee_weight: float = 8.0
     last_frame_weight: float = 4.0
@@ -196,6 +197,8 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             loss = window_loss(model, torch.from_numpy(sampler.gather(starts)), weights, best_of_n)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            if settings.grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), settings.grad_clip)
             optimizer.step()
             losses.append(loss.item())
             done += len(starts)
