@@ -2,13 +2,14 @@
 
     python scripts/ship_weights.py RUN_DIR PRESET REPORT.json
 
-The weights file holds the model config and state dict only (tensors, loadable with
-``weights_only=True``); the card records how the run was made (its settings, i.e. the command's
-flags, data, seed), how long it trained, and the evaluation figures of REPORT.json, which must be
-``kneestream evaluate`` of these weights on Human3.6M S5.
+REPORT.json must be ``kneestream evaluate`` of RUN_DIR/best.pt on Human3.6M S5; the weights file is
+that file's copy (the model config and state dict only: tensors, loadable with
+``weights_only=True``). The card records how the run was made (its settings, i.e. the command's
+flags, data, seed), how long it trained, and the evaluation figures of REPORT.json.
 """
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -29,13 +30,15 @@ def main() -> int:
     if settings["preset"] != preset or report["sensors"] != preset:
         print(f"run or report is not of preset {preset}", file=sys.stderr)
         return 2
+    if set(best) != {"config", "model"}:
+        print(f"{run_dir / 'best.pt'} is not a plain weights file", file=sys.stderr)
+        return 2
+    if report["weights"]["sha256"] != sha256(run_dir / "best.pt"):
+        print("the report was made with other weights: evaluate the run's best.pt first", file=sys.stderr)
+        return 2
     WEIGHTS_DIR.mkdir(exist_ok=True)
     weights_path = WEIGHTS_DIR / f"{preset}.pt"
-    torch.save({"config": best["config"], "model": best["model"]}, weights_path)
-    if report["weights"]["sha256"] != sha256(weights_path):
-        print("the report was made with other weights: evaluate the run's best.pt first", file=sys.stderr)
-        weights_path.unlink()
-        return 2
+    shutil.copyfile(run_dir / "best.pt", weights_path)
     flags = {k: v for k, v in settings.items() if k not in ("data_root", "threads", "max_minutes")}
     metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     card = {
