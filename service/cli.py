@@ -51,8 +51,9 @@ def _train(args: argparse.Namespace) -> int:
     if data_root is None:
         raise ValueError("no shared data folder found; pass --data DIR")
     run_dir = args.run_dir or Path("runs") / args.sensors
-    if args.fresh and (run_dir / "checkpoint.pt").exists():
-        (run_dir / "checkpoint.pt").unlink()
+    if args.fresh:
+        for name in ("checkpoint.pt", "best.pt", "metrics.jsonl", "summary.json"):
+            (run_dir / name).unlink(missing_ok=True)
     settings = TrainSettings(
         preset=args.sensors, data_root=str(data_root), run_dir=str(run_dir), seed=args.seed,
         batch_size=args.batch_size, lr=args.lr, max_epochs=args.epochs, windows_per_epoch=args.windows_per_epoch,
@@ -65,11 +66,11 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _expand(data: list[Path], format: str) -> list[Path]:
-    suffixes = {"h36m": ".txt", "cmu-expmap": ".txt", "bvh": ".bvh"}[format]
+    marker = {"h36m": ".txt", "cmu-expmap": ".txt", "bvh": ".bvh"}[format]
     files: list[Path] = []
     for item in data:
         if item.is_dir():
-            found = sorted(p for p in item.rglob("*") if p.is_file() and suffixes in p.name)
+            found = sorted(p for p in item.rglob("*") if p.is_file() and marker in p.name)
             if not found:
                 raise ValueError(f"{item}: no {format} files in this folder")
             files += found
