@@ -15,7 +15,7 @@ from aepm.evaluate import estimate_track, score
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
 from aepm.train import TrainSettings, train
 from aepm.weights import default_weights, load_model, sha256
-from aepm.windows import MODEL_RATE_HZ, track_from_file, track_from_imu
+from aepm.windows import MODEL_RATE_HZ, TokenTrack, track_from_file, track_from_imu
 from imu_pose.broad import benchmark
 from imu_pose.broad import table as orientation_table
 from imu_pose.datasets import default_data_root, describe
@@ -79,21 +79,23 @@ def _expand(data: list[Path], format: str) -> list[Path]:
     return files
 
 
+def _track(path: Path, args: argparse.Namespace) -> TokenTrack:
+    """A recording's tokens for ``args.sensors``: shared-data files bring their own rig and rate."""
+    known = describe(path)
+    file = known if known and known.format == args.format and args.rig is None else None
+    fmt = None if file else args.format
+    if getattr(args, "input", "angles") == "imu":
+        return track_from_imu(file or path, args.sensors, NOISE_PROFILES[args.noise], args.seed, fmt, args.rig)
+    return track_from_file(file or path, args.sensors, fmt, rig=args.rig)
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     weights = args.weights or default_weights(args.sensors)
     model = load_model(weights)
     results, figures = {}, args.figures or args.report.with_suffix("")
     figures.mkdir(parents=True, exist_ok=True)
     for path in _expand(args.data, args.format):
-        known = describe(path)
-        file = known if known and known.format == args.format and args.rig is None else None
-        if args.input == "imu":
-            noise = NOISE_PROFILES[args.noise]
-            track = track_from_imu(
-                file or path, args.sensors, noise, args.seed, None if file else args.format, args.rig
-            )
-        else:
-            track = track_from_file(file or path, args.sensors, None if file else args.format, rig=args.rig)
+        track = _track(path, args)
         estimate = estimate_track(model, track, args.sensors)
         scores = score(estimate).as_dict()
         results[str(path)] = (track.category, scores)
@@ -115,9 +117,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _attention(args: argparse.Namespace) -> int:
     model = load_model(args.weights or default_weights(args.sensors))
     for path in args.files:
-        known = describe(path)
-        file = known if known and known.format == args.format and args.rig is None else None
-        track = track_from_file(file or path, args.sensors, None if file else args.format, rig=args.rig)
+        track = _track(path, args)
         json_path, png_path = write_attention(knee_attention(model, track), args.sensors, str(path), args.out)
         print(f"{path}: {json_path}, {png_path}")
     return 0
