@@ -16,7 +16,7 @@ from imu_pose.datasets import DatasetFile
 from imu_pose.front_end import run_front_end
 from imu_pose.noise import NoiseProfile
 from imu_pose.presets import PAPER_KNEE_INDEX, PRESETS, joint_tokens, knee_flexion_deg, paper_tokens
-from imu_pose.recording import load_recording
+from imu_pose.recording import Recording, load_recording
 from imu_pose.resample import resample
 from imu_pose.synthetic import synthesize
 
@@ -62,18 +62,20 @@ def _category(path: Path) -> str:
     return re.sub(r"_\d+$", "", re.sub(r"\.(txt|bvh)(\.(gz|xz))?$", "", path.name))
 
 
+def _load(file: DatasetFile | Path, format: str | None, rig: str | None) -> tuple[Recording, str]:
+    """A shared-data file with its own rig and rate, or a path with its format and rig; and its category."""
+    if isinstance(file, DatasetFile):
+        return load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz), file.category
+    if format is None:
+        raise ValueError("a plain path needs its format")
+    return load_recording(file, format, rig), _category(Path(file))
+
+
 def track_from_file(
     file: DatasetFile | Path, preset: str, format: str | None = None, rig: str | None = None
 ) -> TokenTrack:
     """Tokens of one recording (a shared-data file, or a path with its format and rig)."""
-    if isinstance(file, DatasetFile):
-        recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
-        category = file.category
-    else:
-        if format is None:
-            raise ValueError("a plain path needs its format")
-        recording = load_recording(file, format, rig)
-        category = _category(Path(file))
+    recording, category = _load(file, format, rig)
     motion = recording.motion
     if preset == "paper":
         if motion.raw_expmap is None or motion.format != "h36m" or motion.rate_hz != MODEL_RATE_HZ:
@@ -99,14 +101,7 @@ def track_from_imu(
     calibration on its still pose, joint angles; the knee truth stays the mocap's."""
     if preset == "paper":
         raise ValueError("the paper preset reads Human3.6M angles; IMU input needs full, sparse8 or legs4")
-    if isinstance(file, DatasetFile):
-        recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
-        category = file.category
-    else:
-        if format is None:
-            raise ValueError("a plain path needs its format")
-        recording = load_recording(file, format, rig)
-        category = _category(Path(file))
+    recording, category = _load(file, format, rig)
     truth = segment_orientations(resample(recording.motion, MODEL_RATE_HZ), recording.rig)
     suit = synthesize(recording, PRESETS[preset].segments, noise=noise, seed=seed)
     frame_times = suit.motion_start_s + np.arange(truth.n_frames) / MODEL_RATE_HZ

@@ -45,28 +45,22 @@ class OrientationFilter:
         self.settings = settings or OrientationSettings()
         self._vqf = VQF(1.0 / rate_hz, **self.settings.vqf_params())
 
+    def _arrays(self, *signals: np.ndarray | None) -> list[np.ndarray]:
+        """Contiguous float64 copies of gyroscope, accelerometer and, where used, magnetometer."""
+        if self.use_mag and signals[2] is None:
+            raise ValueError("this filter uses the magnetometer: give mag samples or use_mag=False")
+        used = signals if self.use_mag else signals[:2]
+        return [np.ascontiguousarray(s, dtype=np.float64) for s in used]
+
     def update_batch(self, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, mag: np.ndarray | None = None) -> np.ndarray:
         """(N, 4) orientations after each of N samples; ``mag`` is ignored without ``use_mag``."""
-        gyr = np.ascontiguousarray(gyr_rad_s, dtype=np.float64)
-        acc = np.ascontiguousarray(acc_m_s2, dtype=np.float64)
-        if self.use_mag:
-            if mag is None:
-                raise ValueError("this filter uses the magnetometer: give mag samples or use_mag=False")
-            out = self._vqf.updateBatch(gyr, acc, np.ascontiguousarray(mag, dtype=np.float64))
-            return out["quat9D"]
-        return self._vqf.updateBatch(gyr, acc)["quat6D"]
+        out = self._vqf.updateBatch(*self._arrays(gyr_rad_s, acc_m_s2, mag))
+        return out["quat9D"] if self.use_mag else out["quat6D"]
 
     def update(self, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, mag: np.ndarray | None = None) -> np.ndarray:
         """(4,) orientation after one sample."""
-        gyr = np.ascontiguousarray(gyr_rad_s, dtype=np.float64)
-        acc = np.ascontiguousarray(acc_m_s2, dtype=np.float64)
-        if self.use_mag:
-            if mag is None:
-                raise ValueError("this filter uses the magnetometer: give mag samples or use_mag=False")
-            self._vqf.update(gyr, acc, np.ascontiguousarray(mag, dtype=np.float64))
-            return self._vqf.getQuat9D()
-        self._vqf.update(gyr, acc)
-        return self._vqf.getQuat6D()
+        self._vqf.update(*self._arrays(gyr_rad_s, acc_m_s2, mag))
+        return self._vqf.getQuat9D() if self.use_mag else self._vqf.getQuat6D()
 
 
 def estimate(
