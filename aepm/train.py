@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from aepm.model import AEPM, AEPMConfig
+from aepm.perturbation import TokenPerturbation
 from aepm.splits import split_files
 from aepm.windows import (
     TokenTrack,
@@ -41,7 +42,7 @@ class TrainSettings:
     data_root: str = "../shared/data"
     run_dir: str = "runs/paper"
     seed: int = 0
-    batch_size: int = 64  # on 2 cores throughput hardly depends on it: smaller means more updates
+    batch_size: int = 128
     lr: float = 1e-3
     warmup_epochs: int = 1
     grad_clip: float = 1.0  # gradient-norm clip: pre-norm transformers spike without it
@@ -58,6 +59,7 @@ class TrainSettings:
     threads: int = 2
     max_minutes: float = 0.0  # stop cleanly (resumable) after this wall time; 0: no limit
     validation_windows: int = 8192
+    perturb_inputs: bool = False  # IMU-like errors on the inputs (aepm/perturbation.py); the targets stay clean
     datasets: tuple[str, ...] = field(default_factory=tuple)  # default: PRESET_DATASETS
 
     def model_config(self) -> AEPMConfig:
@@ -85,13 +87,16 @@ def loss_weights(config: AEPMConfig, settings: TrainSettings) -> torch.Tensor:
     return weights / weights.sum() / config.in_channels
 
 
-def window_loss(model: AEPM, windows: torch.Tensor, weights: torch.Tensor, best_of_n: bool) -> torch.Tensor:
-    """Stage one or two loss of a batch of raw windows (B, F, T, C)."""
+def window_loss(
+    model: AEPM, windows: torch.Tensor, weights: torch.Tensor, best_of_n: bool, inputs: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Stage one or two loss of a batch of raw windows (B, F, T, C), read from ``inputs`` (the
+    windows perturbed) where given."""
     target = model.normalise(windows.clone())
     target[..., model.config.knee_index, :] = (
         windows[..., model.config.knee_index, :] - model.input_mean[model.config.knee_index]
     ) / model.input_std[model.config.knee_index]
-    estimates = model.estimates(model.normalise(windows))  # (B, N, F, T, C)
+    estimates = model.estimates(model.normalise(windows if inputs is None else inputs))  # (B, N, F, T, C)
     errors = ((estimates - target[:, None]) ** 2 * weights).sum(dim=(2, 3, 4))  # (B, N)
     if best_of_n:
         return errors.min(dim=1).values.mean()
@@ -162,6 +167,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     model.input_std.copy_(torch.from_numpy(std))
     optimizer = torch.optim.AdamW(model.parameters(), lr=settings.lr, weight_decay=settings.weight_decay)
     weights = loss_weights(config, settings)
+    perturbation = TokenPerturbation()
     state = {"epoch": 0, "best_rmse_deg": math.inf, "best_epoch": -1, "wall_s": 0.0}
     if checkpoint_path.exists():
         saved = torch.load(checkpoint_path, weights_only=True)
@@ -189,12 +195,18 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         batches = sampler.epoch(settings.seed * 1_000_003 + epoch, settings.windows_per_epoch, settings.batch_size)
         progress = _Progress(sum(len(b) for b in batches), f"epoch {epoch} stage {2 if best_of_n else 1}")
         epoch_start, done, losses = time.perf_counter(), 0, []
+        perturbation_rng = np.random.default_rng(settings.seed * 1_000_003 + epoch + 500_000)
         model.train()
         for step, starts in enumerate(batches):
             warmup = min(1.0, (epoch + step / len(batches)) / settings.warmup_epochs) if settings.warmup_epochs else 1.0
             for group in optimizer.param_groups:
                 group["lr"] = lr * warmup
-            loss = window_loss(model, torch.from_numpy(sampler.gather(starts)), weights, best_of_n)
+            windows = sampler.gather(starts)
+            inputs = (
+                torch.from_numpy(perturbation.apply(windows, config.knee_index, perturbation_rng))
+                if settings.perturb_inputs else None
+            )  # fmt: skip
+            loss = window_loss(model, torch.from_numpy(windows), weights, best_of_n, inputs)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if settings.grad_clip:

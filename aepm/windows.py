@@ -98,15 +98,14 @@ def track_from_imu(
     rig: str | None = None,
 ) -> TokenTrack:
     """Tokens through the whole IMU front end: a synthetic suit made from the recording, VQF,
-    calibration on its still pose, joint angles; the knee truth stays the mocap's."""
+    calibration on its protocol, joint angles; the knee truth stays the mocap's."""
     if preset == "paper":
         raise ValueError("the paper preset reads Human3.6M angles; IMU input needs full, sparse8 or legs4")
     recording, category = _load(file, format, rig)
     truth = segment_orientations(resample(recording.motion, MODEL_RATE_HZ), recording.rig)
     suit = synthesize(recording, PRESETS[preset].segments, noise=noise, seed=seed)
     frame_times = suit.motion_start_s + np.arange(truth.n_frames) / MODEL_RATE_HZ
-    calibration_end = suit.motion_start_s - 1.1  # the still pose, less the move out of it
-    front = run_front_end(suit.streams, suit.rate_hz, (0.5, calibration_end), frame_times).orientations
+    front = run_front_end(suit.streams, suit.rate_hz, frame_times).orientations
     # The right shank carries the prosthesis, not a sensor: its token is masked; the truth fills it.
     shank = truth.quats[:, [truth.segments.index("r_shank")]]
     orientations = SegmentOrientations(

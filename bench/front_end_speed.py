@@ -33,7 +33,7 @@ def main() -> None:
     duration_s = suit.sample_times_s[-1]
     frame_times = np.arange(suit.motion_start_s, duration_s, 1 / 50.0)
     started = time.perf_counter()
-    run_front_end(suit.streams, suit.rate_hz, (0.5, 2.9), frame_times)
+    run_front_end(suit.streams, suit.rate_hz, frame_times)
     batch_s = time.perf_counter() - started
     filters = {s: OrientationFilter(suit.rate_hz) for s in segments}
     timings = []

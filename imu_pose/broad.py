@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 from scipy.spatial.transform import Rotation
+from vqf import VQF
 
 from imu_pose.errors import MotionFileError
 from imu_pose.orientation import OrientationSettings, estimate
@@ -83,11 +84,16 @@ def madgwick_wxyz(trial: BroadTrial) -> np.ndarray:
     return enu[:, [3, 0, 1, 2]]
 
 
+def vqf_defaults_wxyz(trial: BroadTrial) -> np.ndarray:
+    """The VQF library with every parameter at its default, whatever kneestream's settings."""
+    return VQF(1.0 / trial.rate_hz).updateBatch(trial.gyr_rad_s, trial.acc_m_s2, trial.mag)["quat9D"]
+
+
 def benchmark(paths: list[Path], settings: OrientationSettings) -> dict:
     """Per trial and on average: ours, VQF with its defaults and Madgwick, 9-axis."""
     filters = {
         "kneestream": lambda t: estimate(t.gyr_rad_s, t.acc_m_s2, t.mag, t.rate_hz, settings=settings),
-        "vqf_defaults": lambda t: estimate(t.gyr_rad_s, t.acc_m_s2, t.mag, t.rate_hz),
+        "vqf_defaults": vqf_defaults_wxyz,
         "madgwick": madgwick_wxyz,
     }
     trials: dict[str, dict] = {}

@@ -6,11 +6,15 @@ of the Bosch BMI270 and BMM150 class, one sigma):
 | quantity | gyroscope | accelerometer | magnetometer |
 |---|---|---|---|
 | noise density | 0.007 deg/s/sqrt(Hz) | 160 ug/sqrt(Hz) | 0.3 uT rms per sample |
-| turn-on bias | 0.5 deg/s | 20 mg | - |
+| turn-on bias | 0.5 deg/s | 10 mg | - |
 | bias random walk | 0.0005 deg/s/sqrt(s) | 0.0001 m/s^2/sqrt(s) | - |
 | scale error | 0.5 % | 0.5 % | - |
 
-plus a timestamp jitter of 50 us rms and a 0.1 % chance that a sample is dropped.
+plus a timestamp jitter of 50 us rms and a 0.1 % chance that a sample is dropped. Data sheets give
+offsets as typical bounds (BMI270: zero-g offset ±20 mg, gyroscope ±0.5 deg/s); we read the
+accelerometer's as two sigma. The accelerometer offset is the largest source of error in the
+front end: a sensor's tilt error is about its offset in g (10 mg: 0.6 deg), and it changes with
+the sensor's orientation, so calibration cannot remove it.
 """
 
 from dataclasses import dataclass
@@ -63,7 +67,7 @@ NOISE_PROFILES = {
         acc_noise_density_m_s2_sqrt_hz=160e-6 * G_M_S2,
         mag_noise_ut=0.3,
         gyro_bias_rad_s=np.radians(0.5),
-        acc_bias_m_s2=0.020 * G_M_S2,
+        acc_bias_m_s2=0.010 * G_M_S2,
         gyro_bias_walk_rad_s_sqrt_s=np.radians(0.0005),
         acc_bias_walk_m_s2_sqrt_s=1e-4,
         scale_error=0.005,

@@ -15,12 +15,15 @@ from dataclasses import dataclass
 import numpy as np
 from vqf import VQF
 
+# The bias of a still gyroscope is its mean reading to within its noise over a few seconds.
+STILL_BIAS_SIGMA_RAD_S = float(np.radians(0.02))
+
 
 @dataclass(frozen=True)
 class OrientationSettings:
     """VQF parameters kneestream changes; everything else is VQF's default."""
 
-    tau_acc_s: float = 3.0  # VQF default
+    tau_acc_s: float = 6.0  # VQF: 3.0; body segments accelerate more than BROAD trials
     tau_mag_s: float = 9.0  # VQF default
     mag_disturbance_rejection: bool = True
     rest_bias_estimation: bool = True
@@ -56,6 +59,24 @@ class OrientationFilter:
         """(N, 4) orientations after each of N samples; ``mag`` is ignored without ``use_mag``."""
         out = self._vqf.updateBatch(*self._arrays(gyr_rad_s, acc_m_s2, mag))
         return out["quat9D"] if self.use_mag else out["quat6D"]
+
+    def settle(
+        self, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, mag: np.ndarray | None = None, *, passes: int = 4
+    ) -> np.ndarray:
+        """Converge on samples of a still sensor, as at calibration; returns the (N, 4) orientations
+        of the last pass.
+
+        A filter starting from rest needs several of its time constants to find the inclination,
+        the heading and the gyroscope bias (~5 deg of error over a 3 s still pose with a MEMS
+        gyroscope's turn-on bias). While still, the mean gyroscope reading is the bias, and the
+        pose can be replayed: the filter sees the still samples ``passes`` times.
+        """
+        self._vqf.setBiasEstimate(
+            np.ascontiguousarray(np.mean(gyr_rad_s, axis=0), dtype=np.float64), STILL_BIAS_SIGMA_RAD_S
+        )
+        for _ in range(passes):
+            out = self.update_batch(gyr_rad_s, acc_m_s2, mag)
+        return out
 
     def update(self, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, mag: np.ndarray | None = None) -> np.ndarray:
         """(4,) orientation after one sample."""

@@ -1,9 +1,9 @@
 """Synthetic IMU streams from mocap: the sensor suit a recording would have produced.
 
 For each instrumented segment a sensor is mounted at a rotation and a lever arm on it (seeded,
-plausible ranges). The stream starts with the calibration protocol: a still T-pose facing the
-recording's initial heading (``calibration_s``), a smooth move into the first frame
-(``transition_s``), then the motion. At the IMU rate:
+plausible ranges). The stream starts with the calibration protocol (``imu_pose.calibration_protocol``)
+facing the recording's initial heading, a smooth move into the first frame (``transition_s``),
+then the motion. At the IMU rate:
 
 - gyroscope: body-frame angular velocity from the orientation increments of a smooth (C2) rotation
   spline, ``ω[k] = log(R[k-1]⁻¹ R[k]) · rate`` (so integrating it reproduces the orientation);
@@ -22,6 +22,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
+from imu_pose.calibration_protocol import protocol_orientations
 from imu_pose.canonical import SegmentOrientations, segment_orientations
 from imu_pose.noise import G_M_S2, NoiseProfile
 from imu_pose.recording import Recording
@@ -89,26 +90,27 @@ def random_mounts(segments: tuple[str, ...], seed: int) -> dict[str, Mount]:
 
 
 def _with_calibration(
-    quats: np.ndarray, positions: np.ndarray, rate_hz: float, calibration_s: float, transition_s: float
+    quats: np.ndarray, positions: np.ndarray, segments: tuple[str, ...], rate_hz: float, transition_s: float
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """Prepend a still T-pose (facing the first frame's heading) and a slerp into the first frame.
+    """Prepend the calibration protocol (facing the first frame's heading) and an eased slerp from
+    its last pose into the first frame.
 
     ``quats`` (F, S, 4) segment orientations and ``positions`` (F, S, 3) joint positions at the mocap
-    rate; returns the extended arrays and the index of the first recorded frame."""
-    n_still, n_move = round(calibration_s * rate_hz), round(transition_s * rate_hz)
-    first = Rotation.from_quat(quats[0])  # (S,)
+    rate; returns the extended arrays and the index of the first recorded frame. Joint positions
+    are held at the first frame's until then: the protocol's sensor accelerations are those of
+    segments turning about their proximal joints, the still pose's exactly gravity."""
     pelvis = quats[0, 0]
-    heading = Rotation.from_rotvec([0.0, 2.0 * np.arctan2(pelvis[1], pelvis[3]), 0.0])
-    tpose = np.tile(heading.as_quat(), (quats.shape[1], 1))
-    still = np.broadcast_to(tpose, (n_still, *tpose.shape))
+    protocol = protocol_orientations(segments, float(2.0 * np.arctan2(pelvis[1], pelvis[3])), rate_hz)
+    n_move = round(transition_s * rate_hz)
+    eased = 0.5 - 0.5 * np.cos(np.pi * np.arange(n_move) / n_move)
     moves = []
     for s in range(quats.shape[1]):
-        slerp = Slerp([0.0, 1.0], Rotation.from_quat([tpose[s], first[s].as_quat()]))
-        moves.append(slerp(0.5 - 0.5 * np.cos(np.pi * np.arange(n_move) / n_move)).as_quat())  # eased
-    move = np.stack(moves, axis=1)
-    extended = np.concatenate([still, move, quats])
-    held = np.broadcast_to(positions[0], (n_still + n_move, *positions.shape[1:]))
-    return extended, np.concatenate([held, positions]), n_still + n_move
+        slerp = Slerp([0.0, 1.0], Rotation.from_quat([protocol[-1, s], quats[0, s]]))
+        moves.append(slerp(eased).as_quat())
+    extended = np.concatenate([protocol, np.stack(moves, axis=1), quats])
+    n_before = len(protocol) + n_move
+    held = np.broadcast_to(positions[0], (n_before, *positions.shape[1:]))
+    return extended, np.concatenate([held, positions]), n_before
 
 
 def synthesize(
@@ -118,7 +120,6 @@ def synthesize(
     imu_rate_hz: float = 100.0,
     noise: NoiseProfile,
     seed: int = 0,
-    calibration_s: float = 3.0,
     transition_s: float = 1.0,
     disturbances: tuple[MagneticDisturbance, ...] = (),
 ) -> SyntheticSuit:
@@ -132,7 +133,7 @@ def synthesize(
     joints = [motion.skeleton.index(rig.segments[s].joint) for s in segments]
     positions = rig.world_to_canonical.apply(pose.positions_m[:, joints].reshape(-1, 3)).reshape(-1, len(segments), 3)
     quats, positions, first_frame = _with_calibration(
-        orientations.quats[:, index], positions, motion.rate_hz, calibration_s, transition_s
+        orientations.quats[:, index], positions, tuple(segments), motion.rate_hz, transition_s
     )
     mocap_t = np.arange(len(quats)) / motion.rate_hz
     n_samples = int(np.floor(mocap_t[-1] * imu_rate_hz)) + 1

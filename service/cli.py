@@ -58,7 +58,7 @@ def _train(args: argparse.Namespace) -> int:
         preset=args.sensors, data_root=str(data_root), run_dir=str(run_dir), seed=args.seed,
         batch_size=args.batch_size, lr=args.lr, max_epochs=args.epochs, windows_per_epoch=args.windows_per_epoch,
         stage_two_epoch=args.stage_two_epoch, patience=args.patience, threads=args.threads,
-        max_minutes=args.max_minutes,
+        max_minutes=args.max_minutes, perturb_inputs=args.sensors != "paper" if args.perturb is None else args.perturb,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -158,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--threads", type=int, default=_TRAIN_DEFAULTS.threads)
     fit.add_argument("--max-minutes", type=float, default=0.0, help="stop (resumably) after this long")
     fit.add_argument("--fresh", action="store_true", help="start over instead of resuming")
+    fit.add_argument(
+        "--perturb", action=argparse.BooleanOptionalAction, default=None,
+        help="IMU-like input errors (default: on for the sensor presets, off for paper)",
+    )  # fmt: skip
     fit.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")

@@ -29,7 +29,7 @@ def test_imu_joint_angles_follow_the_mocap(data_root, preset):
     suit = synthesize(recording, segments, noise=NOISE_PROFILES["mems"], seed=3)
     truth = segment_orientations(resample(recording.motion, 50.0), recording.rig)
     frame_times = suit.motion_start_s + np.arange(truth.n_frames) / 50.0
-    result = run_front_end(suit.streams, suit.rate_hz, (0.5, 2.9), frame_times)
+    result = run_front_end(suit.streams, suit.rate_hz, frame_times)
     facing_error = (np.degrees(result.calibration.facing_rad) - _true_facing_deg(truth) + 180) % 360 - 180
     assert abs(facing_error) < 10.0
     # The right shank has no sensor: take it from the truth to form the same tokens.
@@ -51,6 +51,6 @@ def test_movement_during_calibration_is_refused(data_root):
     recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
     suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=3)
     with pytest.raises(CalibrationError, match=r"moved during calibration \(gyro rms"):
-        run_front_end(suit.streams, suit.rate_hz, (2.5, 4.5), np.array([5.0]))  # spans the walk's start
+        run_front_end(suit.streams, suit.rate_hz, np.array([5.0]), still_span_s=(2.5, 4.5))  # spans the moves
     with pytest.raises(CalibrationError, match="still pose too short"):
-        run_front_end(suit.streams, suit.rate_hz, (0.5, 1.0), np.array([5.0]))
+        run_front_end(suit.streams, suit.rate_hz, np.array([5.0]), still_span_s=(0.5, 1.0))

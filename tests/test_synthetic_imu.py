@@ -34,7 +34,7 @@ def test_noise_free_gyro_integrates_to_the_mocap_orientation(walk):
 
 
 def test_noise_free_accelerometer_at_rest_reads_plus_g_up(walk):
-    suit = synthesize(walk, PRESETS["legs4"].segments, noise=NOISE_PROFILES["none"], seed=2, calibration_s=3.0)
+    suit = synthesize(walk, PRESETS["legs4"].segments, noise=NOISE_PROFILES["none"], seed=2)
     still = suit.sample_times_s < 2.9
     for segment in PRESETS["legs4"].segments:
         stream, sensor = suit.streams[segment], _sensor_truth(suit, segment)
