@@ -58,10 +58,15 @@ class Attention(nn.Module):
         self.qkv = nn.Linear(dim, 3 * dim)
         self.proj = nn.Linear(dim, dim)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
+        """(b, n, D) -> (b, n, D), or (b, 1, D) for the last position's query alone, which sees
+        every position whether causal or not."""
         b, n, d = x.shape  # (sequences, length, D)
         qkv = self.qkv(x).view(b, n, 3, self.n_heads, d // self.n_heads).permute(2, 0, 3, 1, 4)
         q, k, v = qkv[0], qkv[1], qkv[2]  # (b, heads, n, D/heads)
+        if last_only:
+            scores = q[:, :, -1:] @ k.transpose(-2, -1) * (d // self.n_heads) ** -0.5  # (b, heads, 1, n)
+            return self.proj((scores.softmax(dim=-1) @ v).reshape(b, 1, d))  # one query: no transpose needed
         if self.fused:
             out = F.scaled_dot_product_attention(q, k, v, is_causal=self.causal)
         else:
@@ -95,6 +100,11 @@ class Block(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = x + self._drop(self.attn(self.norm1(x)))
         return x + self._drop(self.mlp(self.norm2(x)))
+
+    def forward_last(self, x: torch.Tensor) -> torch.Tensor:
+        """(b, n, D) -> (b, 1, D): the block's output at the last position only (inference)."""
+        x = x[:, -1:] + self.attn(self.norm1(x), last_only=True)
+        return x + self.mlp(self.norm2(x))
 
 
 def _decoder(dim_in: int, widths: tuple[int, ...], dim_out: int) -> nn.Sequential:
@@ -154,10 +164,25 @@ class AEPM(nn.Module):
             h = h.reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·F, T, D)
         return h.reshape(b, f, t, -1)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(B, F, T, C) normalised, masked tokens -> mean (B, F, T, C), log-variance (B, F, T, 1),
-        raw samples (B, N, F, T, C)."""
-        h = self.encode(x)
+    def encode_last_frame(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, F, T, C) normalised tokens -> (B, 1, T, D) features of the last frame, as
+        ``encode(x)[:, -1:]``: the last temporal block computes the last frame's queries alone."""
+        b, f, t, _ = x.shape
+        h = self.embed(x).reshape(b * f, t, -1) + self.spatial_pos  # (B·F, T, D)
+        for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
+            h = self.spatial_norm(spatial(h))
+            h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F, D)
+            if layer == 0:
+                h = h + self.temporal_pos
+            if layer == self.config.depth - 1:
+                break
+            h = self.temporal_norm(temporal(h))
+            h = h.reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·F, T, D)
+        return self.temporal_norm(temporal.forward_last(h)).reshape(b, 1, t, -1)  # (B, 1, T, D)
+
+    def decode(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(B, F, T, D) features -> mean (B, F, T, C), log-variance (B, F, T, 1), raw samples
+        (B, N, F, T, C)."""
         mean = self.mean_decoder(h)
         logvar = self.logvar_decoder(h)
         raw = self.sample_decoder(torch.cat([h, mean, logvar], dim=-1))  # (B, F, T, N·C)
@@ -165,9 +190,22 @@ class AEPM(nn.Module):
         samples = raw.view(b, f, t, self.config.n_samples, -1).permute(0, 3, 1, 2, 4)
         return mean, logvar, samples
 
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(B, F, T, C) normalised, masked tokens -> mean (B, F, T, C), log-variance (B, F, T, 1),
+        raw samples (B, N, F, T, C)."""
+        return self.decode(self.encode(x))
+
     def estimates(self, x: torch.Tensor) -> torch.Tensor:
         """(B, F, T, C) normalised, masked tokens -> reparameterised samples (B, N, F, T, C)."""
         return reparameterise(*self(x), per_frame=self.config.causal)
+
+    def last_frame_estimates(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, F, T, C) normalised, masked tokens -> reparameterised samples (B, N, 1, T, C) of the
+        last frame, as ``estimates(x)[:, :, -1:]`` for a causal model, at a fraction of the cost
+        (the streaming path). A non-causal model's samples depend on every frame's spread."""
+        if not self.config.causal:
+            raise ValueError("last-frame estimates need a causal model")
+        return reparameterise(*self.decode(self.encode_last_frame(x)), per_frame=True)
 
 
 def reparameterise(

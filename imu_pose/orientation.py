@@ -66,10 +66,10 @@ class OrientationFilter:
         """Converge on samples of a still sensor, as at calibration; returns the (N, 4) orientations
         of the last pass.
 
-        A filter starting from rest needs several of its time constants to find the inclination,
-        the heading and the gyroscope bias (~5 deg of error over a 3 s still pose with a MEMS
-        gyroscope's turn-on bias). While still, the mean gyroscope reading is the bias, and the
-        pose can be replayed: the filter sees the still samples ``passes`` times.
+        While still, the mean gyroscope reading is the bias, and the pose can be replayed: the
+        filter sees the still samples ``passes`` times, so that the calibration reads converged
+        orientations and the motion starts with the bias known (through the whole front end this
+        lowers the segment error by ~5 %, more for sensors with a large turn-on bias).
         """
         self._vqf.setBiasEstimate(
             np.ascontiguousarray(np.mean(gyr_rad_s, axis=0), dtype=np.float64), STILL_BIAS_SIGMA_RAD_S

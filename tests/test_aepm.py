@@ -31,6 +31,21 @@ def test_fast_model_equals_reference(causal, n_heads):
         torch.testing.assert_close(samples[i], ref_samples, atol=1e-5, rtol=0)
 
 
+@pytest.mark.parametrize("fused", [True, False])
+def test_last_frame_path_equals_the_whole_window(fused):
+    """The streaming path computes the last frame alone; it must give the same samples."""
+    torch.manual_seed(3)
+    model = AEPM(AEPMConfig(causal=True, n_heads=2, fused_attention=fused)).eval()
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.normal_(0.0, 0.3)
+        windows = torch.randn(4, 25, 16, 3)
+        whole = model.estimates(windows)[:, :, -1:]
+        torch.testing.assert_close(model.last_frame_estimates(windows), whole, atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="causal"):
+        AEPM(AEPMConfig(causal=False)).last_frame_estimates(windows)
+
+
 def test_causal_estimates_ignore_later_frames():
     torch.manual_seed(2)
     model = AEPM(AEPMConfig(causal=True, n_heads=2)).eval()

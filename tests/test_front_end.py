@@ -10,10 +10,16 @@ from imu_pose.calibration import CalibrationError
 from imu_pose.canonical import segment_orientations
 from imu_pose.front_end import run_front_end
 from imu_pose.noise import NOISE_PROFILES
+from imu_pose.orientation import OrientationFilter
 from imu_pose.presets import PRESETS, joint_tokens
 from imu_pose.recording import load_recording
 from imu_pose.resample import resample
-from imu_pose.synthetic import synthesize
+from imu_pose.synthetic import CANONICAL_TO_ENU, synthesize
+
+
+def _rms_error_deg(wxyz: np.ndarray, truth: Rotation) -> float:
+    error = (Rotation.from_quat(wxyz[:, [1, 2, 3, 0]]) * truth.inv()).magnitude()
+    return float(np.degrees(np.sqrt(np.mean(error**2))))
 
 
 def _true_facing_deg(truth) -> float:
@@ -31,7 +37,7 @@ def test_imu_joint_angles_follow_the_mocap(data_root, preset):
     frame_times = suit.motion_start_s + np.arange(truth.n_frames) / 50.0
     result = run_front_end(suit.streams, suit.rate_hz, frame_times)
     facing_error = (np.degrees(result.calibration.facing_rad) - _true_facing_deg(truth) + 180) % 360 - 180
-    assert abs(facing_error) < 10.0
+    assert abs(facing_error) < 3.0
     # The right shank has no sensor: take it from the truth to form the same tokens.
     orientations = replace(
         result.orientations,
@@ -44,13 +50,51 @@ def test_imu_joint_angles_follow_the_mocap(data_root, preset):
         error = (
             Rotation.from_rotvec(from_imu[:, token]).inv() * Rotation.from_rotvec(from_mocap[:, token])
         ).magnitude()
-        assert np.degrees(np.sqrt(np.mean(error**2))) < 8.0, PRESETS[preset].token_names[token]
+        assert np.degrees(np.sqrt(np.mean(error**2))) < 5.0, PRESETS[preset].token_names[token]
 
 
 def test_movement_during_calibration_is_refused(data_root):
     recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
     suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=3)
     with pytest.raises(CalibrationError, match=r"moved during calibration \(gyro rms"):
-        run_front_end(suit.streams, suit.rate_hz, np.array([5.0]), still_span_s=(2.5, 4.5))  # spans the moves
+        run_front_end(suit.streams, suit.rate_hz, np.array([5.0]), still_span_s=(4.5, 7.5))  # spans the knee raise
     with pytest.raises(CalibrationError, match="still pose too short"):
         run_front_end(suit.streams, suit.rate_hz, np.array([5.0]), still_span_s=(0.5, 1.0))
+
+
+@pytest.mark.parametrize("preset", ["sparse8", "legs4"])
+def test_facing_comes_from_the_protocol_whatever_the_activity(data_root, preset):
+    """Posing hardly moves the legs or turns the joints about one axis: the facing must come from
+    the protocol's moves, not the activity."""
+    recording = load_recording(data_root / "h36m/S5/posing_1.txt.xz", "h36m")
+    suit = synthesize(recording, PRESETS[preset].segments, noise=NOISE_PROFILES["mems"], seed=8)
+    truth = segment_orientations(resample(recording.motion, 50.0), recording.rig)
+    result = run_front_end(suit.streams, suit.rate_hz, suit.motion_start_s + np.arange(50) / 50.0)
+    facing_error = (np.degrees(result.calibration.facing_rad) - _true_facing_deg(truth) + 180) % 360 - 180
+    assert abs(facing_error) < 3.0
+
+
+def test_calibration_without_the_moves_is_refused(data_root):
+    recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
+    suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=3)
+    with pytest.raises(CalibrationError, match="too little joint movement"):
+        run_front_end(suit.streams, suit.rate_hz, np.array([9.0]), facing_span_s=(0.5, 2.75))
+
+
+def test_a_filter_settled_on_the_still_pose_holds_it(data_root):
+    """Settling replays the still samples with the gyroscope bias set to their mean: at every
+    sample of the last pass the filter is within a fraction of a degree of the truth (without an
+    accelerometer offset, which tilts a sensor's estimate by design)."""
+    recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
+    noise = replace(NOISE_PROFILES["mems"], acc_bias_m_s2=0.0)
+    suit = synthesize(recording, ("pelvis", "r_thigh"), noise=noise, seed=5)
+    for segment in ("pelvis", "r_thigh"):
+        stream = suit.streams[segment]
+        still = (stream.t_s >= 0.25) & (stream.t_s < 2.75)
+        index = np.searchsorted(suit.sample_times_s, stream.t_s[still] - 1e-3)
+        truth = CANONICAL_TO_ENU * Rotation.from_quat(suit.truth.quats[index, suit.truth.segments.index(segment)])
+        settled = OrientationFilter(suit.rate_hz).settle(
+            stream.gyr_rad_s[still], stream.acc_m_s2[still], stream.mag_ut[still]
+        )
+        error = Rotation.from_quat(settled[:, [1, 2, 3, 0]]) * (truth * suit.mounts[segment].rotation).inv()
+        assert np.degrees(error.magnitude()).max() < 0.75, segment
