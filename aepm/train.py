@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from aepm.mirror import mirror_windows
 from aepm.model import AEPM, AEPMConfig
 from aepm.perturbation import TokenPerturbation
 from aepm.splits import split_files
@@ -60,6 +61,7 @@ class TrainSettings:
     max_minutes: float = 0.0  # stop cleanly (resumable) after this wall time; 0: no limit
     validation_windows: int = 8192
     perturb_inputs: bool = False  # IMU-like errors on the inputs (aepm/perturbation.py); the targets stay clean
+    mirror_probability: float = 0.0  # share of windows mirrored left for right (aepm/mirror.py)
     datasets: tuple[str, ...] = field(default_factory=tuple)  # default: PRESET_DATASETS
 
     def model_config(self) -> AEPMConfig:
@@ -171,7 +173,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     state = {"epoch": 0, "best_rmse_deg": math.inf, "best_epoch": -1, "wall_s": 0.0}
     if checkpoint_path.exists():
         saved = torch.load(checkpoint_path, weights_only=True)
-        if saved["settings"] != _comparable(settings):
+        if _with_defaults(saved["settings"]) != _comparable(settings):
             raise ValueError(f"{checkpoint_path} was made with other settings; use another --run-dir or --fresh")
         model.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
@@ -195,15 +197,18 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         batches = sampler.epoch(settings.seed * 1_000_003 + epoch, settings.windows_per_epoch, settings.batch_size)
         progress = _Progress(sum(len(b) for b in batches), f"epoch {epoch} stage {2 if best_of_n else 1}")
         epoch_start, done, losses = time.perf_counter(), 0, []
-        perturbation_rng = np.random.default_rng(settings.seed * 1_000_003 + epoch + 500_000)
+        augmentation_rng = np.random.default_rng(settings.seed * 1_000_003 + epoch + 500_000)
         model.train()
         for step, starts in enumerate(batches):
             warmup = min(1.0, (epoch + step / len(batches)) / settings.warmup_epochs) if settings.warmup_epochs else 1.0
             for group in optimizer.param_groups:
                 group["lr"] = lr * warmup
             windows = sampler.gather(starts)
+            if settings.mirror_probability:
+                flip = augmentation_rng.random(len(windows)) < settings.mirror_probability
+                windows[flip] = mirror_windows(windows[flip], settings.preset)
             inputs = (
-                torch.from_numpy(perturbation.apply(windows, config.knee_index, perturbation_rng))
+                torch.from_numpy(perturbation.apply(windows, config.knee_index, augmentation_rng))
                 if settings.perturb_inputs else None
             )  # fmt: skip
             loss = window_loss(model, torch.from_numpy(windows), weights, best_of_n, inputs)
@@ -246,6 +251,12 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     return summary
 
 
+def _with_defaults(saved: dict) -> dict:
+    """A checkpoint's settings, with those added since it was made at their defaults (which
+    reproduce what the code did before them)."""
+    return {**_comparable(TrainSettings()), **saved, "run_dir": ""}
+
+
 def _comparable(settings: TrainSettings) -> dict:
-    """The settings that must not change across a resume (the time limit may)."""
-    return asdict(replace(settings, max_minutes=0.0, data_root="", threads=0))
+    """The settings that must not change across a resume (the time limit and the folders may)."""
+    return asdict(replace(settings, max_minutes=0.0, data_root="", run_dir="", threads=0))
