@@ -2,7 +2,8 @@
 
 Batch: every sensor's whole recording through VQF, then calibration and segment orientations at
 the model rate, as `kneestream evaluate --input imu` runs it; printed as a multiple of real time.
-Streaming: one frame of 12 samples (one per sensor) through the per-sensor filters, median time.
+Streaming: one frame of 12 samples (one per sensor) through the per-sensor filters and the
+calibration to segment orientations, median time.
 
     python bench/front_end_speed.py [--data ../shared/data]
 """
@@ -33,16 +34,18 @@ def main() -> None:
     duration_s = suit.sample_times_s[-1]
     frame_times = np.arange(suit.motion_start_s, duration_s, 1 / 50.0)
     started = time.perf_counter()
-    run_front_end(suit.streams, suit.rate_hz, frame_times)
+    calibration = run_front_end(suit.streams, suit.rate_hz, frame_times).calibration
     batch_s = time.perf_counter() - started
     filters = {s: OrientationFilter(suit.rate_hz) for s in segments}
     timings = []
     n = min(len(suit.streams[s].t_s) for s in segments)
     for k in range(n):
         started = time.perf_counter()
-        for s in segments:
+        wxyz = np.empty((len(segments), 4))
+        for i, s in enumerate(segments):
             stream = suit.streams[s]
-            filters[s].update(stream.gyr_rad_s[k], stream.acc_m_s2[k], stream.mag_ut[k])
+            wxyz[i] = filters[s].update(stream.gyr_rad_s[k], stream.acc_m_s2[k], stream.mag_ut[k])
+        calibration.frame_quats(wxyz)
         timings.append(time.perf_counter() - started)
     print(f"suit: {len(segments)} sensors at {suit.rate_hz:g} Hz, {duration_s:.1f} s")
     print(f"batch: {batch_s:.2f} s, {duration_s / batch_s:.0f}x real time")

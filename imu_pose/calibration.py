@@ -1,15 +1,15 @@
-"""Sensor-to-segment calibration from the still T-pose at the start of a stream.
+"""Sensor-to-segment calibration from the calibration protocol (``imu_pose.calibration_protocol``).
 
 During the still T-pose every segment's frame is the world's turned to the wearer's facing
 direction, so each sensor's mean orientation then gives its mounting, once the facing is known.
 A still pose cannot tell the facing with sensors mounted in any orientation (every facing fits
-it), so it is found from the poses that follow: for a pair of segments, ``G = S_p(T) S_p(t)⁻¹ S_c(t)
-S_c(T)⁻¹`` (S a sensor's orientation, T the still pose) is the joint's rotation since the T-pose
-expressed in the earth frame of the pose, whatever the mountings and however the wearer turns.
-Hips and knees rotate mostly about the body's left-right axis (flexion), shoulders, lowering the
-arms, about its forward axis; the principal horizontal axis of these rotation vectors is the
-left-right axis, and its sign is the one for which the left knee flexes (rather than hyperextends)
-and the left arm hangs down (rather than up).
+it), so it is found from the protocol's moves that follow (arms down, left knee up and down): for
+a pair of segments, ``G = S_p(T) S_p(t)⁻¹ S_c(t) S_c(T)⁻¹`` (S a sensor's orientation, T the still
+pose) is the joint's rotation since the T-pose expressed in the earth frame of the pose, whatever
+the mountings. Hips and knees rotate about the body's left-right axis (flexion), shoulders,
+lowering the arms, about its forward axis; the principal horizontal axis of these rotation
+vectors is the left-right axis, and its sign is the one for which the left knee flexes (rather
+than hyperextends) and the left arm hangs down (rather than up).
 
 Orientations from the filter are sensor-to-earth, ENU, [w, x, y, z].
 """
@@ -63,6 +63,13 @@ class Calibration:
             axis=1,
         )
         return SegmentOrientations(rate_hz, segments, quats)
+
+    def frame_quats(self, sensor_wxyz: np.ndarray) -> np.ndarray:
+        """One frame, streaming: (S, 4) filter outputs [w, x, y, z] of the sensors in ``mounting``
+        order -> (S, 4) segment orientations [x, y, z, w], canonical frame, in one vectorised step."""
+        to_canonical = self.canonical_to_enu.inv()
+        mounts = Rotation.concatenate(list(self.mounting.values()))
+        return (to_canonical * _rotation(sensor_wxyz) * mounts.inv()).as_quat()
 
 
 # CANONICAL_TO_ENU puts canonical -Z on north; a wearer facing north has +Z there.

@@ -50,8 +50,10 @@ def main() -> None:
     print(f"{'recording':<28}" + "".join(f"{n.split('<-')[0][:11]:>12}" for n in names))
     for name, errors in rows.items():
         print(f"{name:<28}" + "".join(f"{e:>12.1f}" for e in errors))
-    mean = np.mean(list(rows.values()), axis=0)
-    print(f"{'mean':<28}" + "".join(f"{e:>12.1f}" for e in mean))
+    groups = {"mean " + dataset: [e for name, e in rows.items() if name.startswith(dataset)] for dataset in
+              sorted({name.split("/")[0] for name in rows})}  # fmt: skip
+    for label, errors in [*groups.items(), ("mean, all", list(rows.values()))]:
+        print(f"{label:<28}" + "".join(f"{e:>12.2f}" for e in np.mean(errors, axis=0)))
 
 
 if __name__ == "__main__":

@@ -98,3 +98,17 @@ def test_a_filter_settled_on_the_still_pose_holds_it(data_root):
         )
         error = Rotation.from_quat(settled[:, [1, 2, 3, 0]]) * (truth * suit.mounts[segment].rotation).inv()
         assert np.degrees(error.magnitude()).max() < 0.75, segment
+
+
+def test_one_streaming_frame_equals_the_batch_orientations(data_root):
+    recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
+    suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=3)
+    calibration = run_front_end(suit.streams, suit.rate_hz, np.array([9.0])).calibration
+    wxyz = {
+        s: Rotation.random(5, random_state=i).as_quat()[:, [3, 0, 1, 2]] for i, s in enumerate(calibration.mounting)
+    }
+    batch = calibration.segment_orientations(wxyz, 50.0)
+    for k in range(5):
+        frame = calibration.frame_quats(np.stack([wxyz[s][k] for s in calibration.mounting]))
+        relative = Rotation.from_quat(frame).inv() * Rotation.from_quat(batch.quats[k])
+        assert np.degrees(relative.magnitude()).max() < 1e-6
