@@ -52,8 +52,9 @@ def estimate_track(model: AEPM, track: TokenTrack, preset: str, batch_size: int 
     knees = []
     for i in range(0, len(starts), batch_size):
         windows = tokens[starts[i : i + batch_size, None] + torch.arange(n_frames)]  # (B, F, T, C)
-        estimates = model.denormalise(model.estimates(model.normalise(windows)))  # (B, N, F, T, C)
-        knees.append(estimates[:, :, -1, knee].numpy())  # (B, N, C)
+        x = model.normalise(windows)
+        last = model.last_frame_estimates(x)[:, :, 0] if model.config.causal else model.estimates(x)[:, :, -1]
+        knees.append(model.denormalise(last)[:, :, knee].numpy())  # (B, N, C)
     knee_samples = np.concatenate(knees).transpose(1, 0, 2)  # (N, F', C)
     truth_tokens = track.tokens[n_frames - 1 :, knee]
     samples = flexion_from_knee_token(knee_samples, preset)

@@ -4,7 +4,8 @@ Training throughput (windows/s, batch 128, 2 threads) at the paper's model size:
 4 layers, 10 samples, 25 frames, 16 tokens. "paper" is the paper's configuration run eagerly as
 its code does (8 heads, attention computed step by step, decoders and loss on every frame); "fast"
 is what `kneestream train` runs (fused attention, our head count, causal temporal attention).
-Then one-window streaming inference latency on one thread.
+Then one-window streaming inference latency on one thread: the paper's model run eagerly on the
+whole window against our serving path (last frame only, traced).
 
     python bench/aepm_speed.py [--steps 20]
 """
@@ -16,6 +17,7 @@ import time
 import torch
 
 from aepm.model import AEPM, AEPMConfig
+from aepm.serving import WindowEstimator
 from aepm.train import TrainSettings, loss_weights, window_loss
 
 PAPER = AEPMConfig(n_heads=8, causal=False, fused_attention=False)
@@ -40,16 +42,29 @@ def training_windows_per_s(config: AEPMConfig, steps: int, batch_size: int = 128
     return batch_size / statistics.median(timings)
 
 
-@torch.no_grad()
-def streaming_latency_ms(config: AEPMConfig, repeats: int = 200) -> float:
+def streaming_latency_ms(config: AEPMConfig, serving: bool, repeats: int = 300) -> float:
+    """Median time for one window: the paper's way (the whole window's estimates, eagerly) or our
+    serving path (``aepm.serving.WindowEstimator``: the last frame alone, traced)."""
     model = AEPM(config).eval()
     window = torch.randn(1, config.n_frames, config.n_tokens, config.in_channels)
+    if serving:
+        estimator = WindowEstimator(model)
+        array = window[0].numpy()
+
+        def run() -> None:
+            estimator(array)
+    else:
+
+        def run() -> None:
+            with torch.no_grad():
+                model.estimates(model.normalise(window))
+
     timings = []
     for _ in range(repeats):
         started = time.perf_counter()
-        model.estimates(model.normalise(window))
+        run()
         timings.append(time.perf_counter() - started)
-    return 1e3 * statistics.median(timings[10:])
+    return 1e3 * statistics.median(timings[20:])
 
 
 def main() -> None:
@@ -60,8 +75,8 @@ def main() -> None:
     paper_rate = training_windows_per_s(PAPER, args.steps)
     fast_rate = training_windows_per_s(FAST, args.steps)
     torch.set_num_threads(1)
-    paper_ms = streaming_latency_ms(PAPER)
-    fast_ms = streaming_latency_ms(FAST)
+    paper_ms = streaming_latency_ms(PAPER, serving=False)
+    fast_ms = streaming_latency_ms(FAST, serving=True)
     print(f"fast path: {FAST}")
     print("                          paper-faithful     fast   ratio")
     print(f"training (windows/s, 2t)  {paper_rate:14.0f} {fast_rate:8.0f} {fast_rate / paper_rate:6.2f}x")

@@ -5,10 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
 from aepm.evaluate import estimate_track, score
 from aepm.model import AEPM, AEPMConfig, reparameterise
 from aepm.reference import reference_forward
+from aepm.serving import WindowEstimator
 from aepm.train import TrainSettings, train
 from aepm.weights import load_model
 from aepm.windows import TokenTrack
@@ -164,3 +166,21 @@ def test_evaluate_and_attention_commands_write_their_outputs(tmp_path):
     assert main(["attention", files[0], "--format", "h36m", "--weights", str(weights), "--out", str(out)]) == 0
     layers = json.loads((out / "walking_1_attention.json").read_text())["layers"]
     assert len(layers) == 4 and abs(sum(layers[0].values()) - 1.0) < 1e-5
+
+
+def test_serving_path_equals_the_evaluation_path():
+    torch.manual_seed(4)
+    model = AEPM(AEPMConfig(causal=True, n_heads=2)).eval()
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.normal_(0.0, 0.3)
+    tokens = np.random.default_rng(0).normal(size=(40, 16, 3)).astype(np.float32)
+    track = TokenTrack("random", "random", tokens, np.zeros(40))
+    evaluated = estimate_track(model, track, "full")
+    serve = WindowEstimator(model)
+    for end in (25, 33, 40):
+        samples = serve(tokens[end - 25 : end])  # (N, 3)
+        flexion = Rotation.from_rotvec(samples).as_euler("XZY", degrees=True)[:, 0]
+        np.testing.assert_allclose(flexion, evaluated.samples_deg[:, end - 25], atol=1e-3)
+    with pytest.raises(ValueError, match="a window is"):
+        serve(tokens[:24])
