@@ -15,6 +15,7 @@ Orientations from the filter are sensor-to-earth, ENU, [w, x, y, z].
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -67,9 +68,12 @@ class Calibration:
     def frame_quats(self, sensor_wxyz: np.ndarray) -> np.ndarray:
         """One frame, streaming: (S, 4) filter outputs [w, x, y, z] of the sensors in ``mounting``
         order -> (S, 4) segment orientations [x, y, z, w], canonical frame, in one vectorised step."""
-        to_canonical = self.canonical_to_enu.inv()
-        mounts = Rotation.concatenate(list(self.mounting.values()))
-        return (to_canonical * _rotation(sensor_wxyz) * mounts.inv()).as_quat()
+        to_canonical, mounts_inverse = self._frame_rotations
+        return (to_canonical * _rotation(sensor_wxyz) * mounts_inverse).as_quat()
+
+    @cached_property
+    def _frame_rotations(self) -> tuple[Rotation, Rotation]:
+        return self.canonical_to_enu.inv(), Rotation.concatenate(list(self.mounting.values())).inv()
 
 
 # CANONICAL_TO_ENU puts canonical -Z on north; a wearer facing north has +Z there.
