@@ -1,9 +1,10 @@
-"""The whole IMU front end on recorded streams: filter, align, calibrate, segment orientations.
+"""The whole IMU front end: filter, align, calibrate, segment orientations.
 
 Streams share one clock but may drop samples independently; each sensor's filter output is
 slerped onto a common grid for calibration, and onto the model's frame times after it. The
-filters settle on the still pose of the calibration protocol before they run on the rest, exactly
-as the live path does when the still pose ends.
+filters settle on the still pose of the calibration protocol before they run on the rest.
+:class:`StreamingFrontEnd` takes samples as they arrive (the service); ``run_front_end`` pushes
+whole recordings through it (evaluation), so both give the same numbers.
 """
 
 from dataclasses import dataclass
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from imu_pose.calibration import Calibration, CalibrationSettings, calibrate, check_still
+from imu_pose.calibration import Calibration, CalibrationError, CalibrationSettings, calibrate, check_still
 from imu_pose.calibration_protocol import facing_span_s as protocol_facing_span_s
 from imu_pose.calibration_protocol import still_span_s as protocol_still_span_s
 from imu_pose.canonical import SegmentOrientations
@@ -25,27 +26,127 @@ class FrontEndResult:
     orientations: SegmentOrientations  # at the requested frame times
 
 
-def _filtered(
-    stream: SensorStream, still: np.ndarray, rate_hz: float, use_mag: bool, settings: OrientationSettings
-) -> tuple[np.ndarray, Rotation]:
-    """Sample times from the still pose on and the filter's orientations then: settled on the
-    still samples (``still`` a mask), then run over those after them."""
-    orientation_filter = OrientationFilter(rate_hz, use_mag=use_mag, settings=settings)
-    mag = stream.mag_ut if use_mag else None
-    settled = orientation_filter.settle(
-        stream.gyr_rad_s[still], stream.acc_m_s2[still], None if mag is None else mag[still]
-    )
-    after = stream.t_s >= stream.t_s[still][-1] + 1e-9
-    moving = orientation_filter.update_batch(
-        stream.gyr_rad_s[after], stream.acc_m_s2[after], None if mag is None else mag[after]
-    )
-    wxyz = np.concatenate([settled, moving])
-    return np.concatenate([stream.t_s[still], stream.t_s[after]]), Rotation.from_quat(wxyz[:, [1, 2, 3, 0]])
+class _SensorTrack:
+    """One sensor's filter and its output so far: settled on the still pose, then sample by sample."""
+
+    def __init__(self, segment: str, rate_hz: float, use_mag: bool, settings: OrientationSettings) -> None:
+        self.segment = segment
+        self.filter = OrientationFilter(rate_hz, use_mag=use_mag, settings=settings)
+        self.use_mag = use_mag
+        self.pending: list[tuple[np.ndarray, ...]] = []  # samples until the still pose ends
+        self.times: list[np.ndarray] = []
+        self.wxyz: list[np.ndarray] = []
+
+    @property
+    def settled(self) -> bool:
+        return bool(self.times)
+
+    @property
+    def last_t_s(self) -> float:
+        return float(self.times[-1][-1]) if self.times else -np.inf
+
+    def run(self, t_s: np.ndarray, gyr: np.ndarray, acc: np.ndarray, mag: np.ndarray | None) -> None:
+        self.times.append(t_s)
+        self.wxyz.append(self.filter.update_batch(gyr, acc, mag if self.use_mag else None))
+
+    def settle(self, still: tuple[np.ndarray, ...]) -> None:
+        t_s, gyr, acc, mag = still
+        self.times.append(t_s)
+        self.wxyz.append(self.filter.settle(gyr, acc, mag if self.use_mag else None))
+
+    def on_grid(self, grid_s: np.ndarray) -> np.ndarray:
+        """[w, x, y, z] orientations slerped onto ``grid_s`` (clipped to the samples so far)."""
+        times, wxyz = np.concatenate(self.times), np.concatenate(self.wxyz)
+        if len(times) == 1:
+            return np.repeat(wxyz, len(grid_s), axis=0)
+        rotations = Rotation.from_quat(wxyz[:, [1, 2, 3, 0]])
+        return Slerp(times, rotations)(np.clip(grid_s, times[0], times[-1])).as_quat()[:, [3, 0, 1, 2]]
+
+    def forget_before(self, t_s: float) -> None:
+        """Drop the output older than the last sample before ``t_s`` (a live stream's memory)."""
+        times, wxyz = np.concatenate(self.times), np.concatenate(self.wxyz)
+        keep = max(int(np.searchsorted(times, t_s, side="right")) - 1, 0)
+        self.times, self.wxyz = [times[keep:]], [wxyz[keep:]]
 
 
-def _on_grid(times_s: np.ndarray, rotations: Rotation, grid_s: np.ndarray) -> np.ndarray:
-    """[w, x, y, z] orientations slerped onto ``grid_s``."""
-    return Slerp(times_s, rotations)(np.clip(grid_s, times_s[0], times_s[-1])).as_quat()[:, [3, 0, 1, 2]]
+class StreamingFrontEnd:
+    """The front end fed sample batches of any length as they arrive, per sensor, in time order.
+
+    Spans of the calibration protocol count from ``protocol_start_s`` (stream time). When a
+    sensor's samples pass the still pose, it is checked for movement (:class:`CalibrationError`
+    names it) and its filter settles on it; once every sensor has passed the protocol's moves, the
+    calibration is made and segment orientations can be read at any frame times up to the newest
+    sample. Batch evaluation pushes whole recordings; the service pushes what each message brings.
+    """
+
+    def __init__(
+        self,
+        segments: tuple[str, ...],
+        rate_hz: float,
+        *,
+        protocol_start_s: float = 0.0,
+        still_span_s: tuple[float, float] | None = None,
+        facing_span_s: tuple[float, float] | None = None,
+        use_mag: bool = True,
+        orientation_settings: OrientationSettings | None = None,
+        calibration_settings: CalibrationSettings | None = None,
+    ) -> None:
+        self.rate_hz = rate_hz
+        self.calibration_settings = calibration_settings or CalibrationSettings()
+        settings = orientation_settings or OrientationSettings()
+        self.sensors = {s: _SensorTrack(s, rate_hz, use_mag, settings) for s in segments}
+        still = still_span_s or protocol_still_span_s()
+        facing = facing_span_s or protocol_facing_span_s()
+        self.still_span_s = (protocol_start_s + still[0], protocol_start_s + still[1])
+        self.facing_grid_s = protocol_start_s + np.arange(*facing, 1.0 / rate_hz)
+        self.calibration: Calibration | None = None
+
+    def push(self, segment: str, t_s: np.ndarray, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray,
+             mag: np.ndarray | None = None) -> None:  # fmt: skip
+        """(N,) times and (N, 3) samples of one sensor, newer than those it sent before."""
+        sensor = self.sensors[segment]
+        if sensor.settled:
+            sensor.run(t_s, gyr_rad_s, acc_m_s2, mag)
+        else:
+            sensor.pending.append((t_s, gyr_rad_s, acc_m_s2, mag))
+            if t_s[-1] >= self.still_span_s[1]:
+                self._settle(sensor)
+        if self.calibration is None and all(s.last_t_s >= self.facing_grid_s[-1] for s in self.sensors.values()):
+            self.calibration = calibrate(
+                {s: track.on_grid(self._still_grid_s()) for s, track in self.sensors.items()},
+                {s: track.on_grid(self.facing_grid_s) for s, track in self.sensors.items()},
+                self.calibration_settings,
+            )
+
+    def _still_grid_s(self) -> np.ndarray:
+        return np.arange(*self.still_span_s, 1.0 / self.rate_hz)
+
+    def _settle(self, sensor: _SensorTrack) -> None:
+        t_s = np.concatenate([p[0] for p in sensor.pending])
+        gyr, acc = (np.concatenate([p[i] for p in sensor.pending]) for i in (1, 2))
+        mag = None if sensor.pending[0][3] is None else np.concatenate([p[3] for p in sensor.pending])
+        sensor.pending = []
+        start, end = self.still_span_s
+        still = (t_s >= start) & (t_s < end)
+        check_still({sensor.segment: gyr[still]}, {sensor.segment: acc[still]}, self.rate_hz, self.calibration_settings)
+        sensor.settle((t_s[still], gyr[still], acc[still], None if mag is None else mag[still]))
+        after = t_s >= t_s[still][-1] + 1e-9
+        if after.any():
+            sensor.run(t_s[after], gyr[after], acc[after], None if mag is None else mag[after])
+
+    def orientations(self, frame_times_s: np.ndarray) -> SegmentOrientations:
+        """Segment orientations (canonical frame) at ``frame_times_s``, once calibrated."""
+        if self.calibration is None:
+            raise CalibrationError("the stream has not yet passed the calibration protocol")
+        frames = {s: track.on_grid(frame_times_s) for s, track in self.sensors.items()}
+        frame_rate_hz = 1.0 / float(np.median(np.diff(frame_times_s))) if len(frame_times_s) > 1 else 0.0
+        return self.calibration.segment_orientations(frames, frame_rate_hz)
+
+    def forget_before(self, t_s: float) -> None:
+        """Bound a live stream's memory: frames before ``t_s`` will not be asked for again."""
+        if self.calibration is not None:
+            for track in self.sensors.values():
+                track.forget_before(t_s)
 
 
 def run_front_end(
@@ -59,25 +160,14 @@ def run_front_end(
     orientation_settings: OrientationSettings | None = None,
     calibration_settings: CalibrationSettings | None = None,
 ) -> FrontEndResult:
-    """Segment orientations at ``frame_times_s`` from streams that begin with the calibration
-    protocol (its spans by default, stream time in seconds)."""
-    orientation_settings = orientation_settings or OrientationSettings()
-    start, end = still_span_s or protocol_still_span_s()
-    still_mask = {s: (st.t_s >= start) & (st.t_s < end) for s, st in streams.items()}
-    check_still(
-        {s: st.gyr_rad_s[still_mask[s]] for s, st in streams.items()},
-        {s: st.acc_m_s2[still_mask[s]] for s, st in streams.items()},
-        rate_hz,
-        calibration_settings or CalibrationSettings(),
-    )
-    filtered = {s: _filtered(st, still_mask[s], rate_hz, use_mag, orientation_settings) for s, st in streams.items()}
-    still_grid = np.arange(start, end, 1.0 / rate_hz)
-    facing_grid = np.arange(*(facing_span_s or protocol_facing_span_s()), 1.0 / rate_hz)
-    calibration = calibrate(
-        {s: _on_grid(t, r, still_grid) for s, (t, r) in filtered.items()},
-        {s: _on_grid(t, r, facing_grid) for s, (t, r) in filtered.items()},
-        calibration_settings,
-    )
-    frames = {s: _on_grid(t, r, frame_times_s) for s, (t, r) in filtered.items()}
-    frame_rate_hz = 1.0 / float(np.median(np.diff(frame_times_s))) if len(frame_times_s) > 1 else 0.0
-    return FrontEndResult(calibration, calibration.segment_orientations(frames, frame_rate_hz))
+    """Segment orientations at ``frame_times_s`` from whole recorded streams that begin with the
+    calibration protocol at time 0 (its spans by default, stream time in seconds)."""
+    front = StreamingFrontEnd(
+        tuple(streams), rate_hz, still_span_s=still_span_s, facing_span_s=facing_span_s, use_mag=use_mag,
+        orientation_settings=orientation_settings, calibration_settings=calibration_settings,
+    )  # fmt: skip
+    for segment, stream in streams.items():
+        front.push(segment, stream.t_s, stream.gyr_rad_s, stream.acc_m_s2, stream.mag_ut)
+    if front.calibration is None:
+        raise CalibrationError("the streams end before the calibration protocol does")
+    return FrontEndResult(front.calibration, front.orientations(frame_times_s))

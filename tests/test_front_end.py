@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from imu_pose.calibration import CalibrationError
 from imu_pose.canonical import segment_orientations
-from imu_pose.front_end import run_front_end
+from imu_pose.front_end import StreamingFrontEnd, run_front_end
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationFilter
 from imu_pose.presets import PRESETS, joint_tokens
@@ -112,3 +112,31 @@ def test_one_streaming_frame_equals_the_batch_orientations(data_root):
         frame = calibration.frame_quats(np.stack([wxyz[s][k] for s in calibration.mounting]))
         relative = Rotation.from_quat(frame).inv() * Rotation.from_quat(batch.quats[k])
         assert np.degrees(relative.magnitude()).max() < 1e-6
+
+
+def test_streaming_front_end_fed_a_few_samples_at_a_time_equals_batch(data_root):
+    """What the service will do with each message: the same filters, calibration and frames."""
+    recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
+    suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=3)
+    stream_end_s = min(stream.t_s[-1] for stream in suit.streams.values())
+    frame_times = np.arange(suit.motion_start_s, stream_end_s, 1 / 50.0)
+    batch = run_front_end(suit.streams, suit.rate_hz, frame_times)
+    live = StreamingFrontEnd(tuple(suit.streams), suit.rate_hz)
+    rng = np.random.default_rng(0)
+    cursors = dict.fromkeys(suit.streams, 0)
+    frames, n_done = [], 0
+    while any(cursors[s] < len(st.t_s) for s, st in suit.streams.items()):
+        for segment, stream in suit.streams.items():
+            k, n = cursors[segment], int(rng.integers(1, 8))
+            if k < len(stream.t_s):
+                live.push(segment, stream.t_s[k : k + n], stream.gyr_rad_s[k : k + n], stream.acc_m_s2[k : k + n],
+                          stream.mag_ut[k : k + n])  # fmt: skip
+                cursors[segment] = k + n
+        newest = min(t.last_t_s for t in live.sensors.values())
+        due = frame_times[n_done:][frame_times[n_done:] <= newest]
+        if live.calibration is not None and len(due):
+            frames.append(live.orientations(due).quats)
+            n_done += len(due)
+            live.forget_before(due[-1])
+    assert live.calibration.facing_rad == pytest.approx(batch.calibration.facing_rad, abs=1e-12)
+    np.testing.assert_allclose(np.concatenate(frames), batch.orientations.quats, atol=1e-9)
