@@ -1,0 +1,81 @@
+"""Thigh-only knee estimator: the residual-limb IMU alone, as a prosthesis without a body suit has it.
+
+Per frame, from the right thigh's orientation (canonical frame, from mocap or the IMU front end):
+the sagittal angle θ (the thigh's long axis from the downward vertical, about the thigh's own
+left-right axis, hip flexion positive), its rate, and the frontal angle ψ (the long axis's lean
+along the left-right axis). Heading never enters, so the wearer may face anywhere. A small MLP
+reads the last 0.5 s of them and returns the newest frame's knee flexion as a Gaussian, mean and
+log-variance, trained by negative log-likelihood; this is the "small learned regressor" of the
+thigh-phase literature (Quintero et al., IEEE TRO 2018 use θ and its integral as the gait phase).
+
+Shapes: F frames, W window frames, 3 features per frame.
+"""
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+from torch import nn
+
+UP = np.array([0.0, 1.0, 0.0])
+
+
+def thigh_angles_rad(thigh: Rotation) -> np.ndarray:
+    """(F, 2) sagittal and frontal angle of the thigh's long axis."""
+    axis = thigh.apply([0.0, -1.0, 0.0])  # hip to knee
+    lateral = thigh.apply([1.0, 0.0, 0.0])
+    forward = np.cross(lateral, UP)  # horizontal: left x up is forward
+    forward /= np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
+    sideways = np.cross(UP, forward)
+    sagittal = np.arctan2(np.sum(axis * forward, axis=1), -axis @ UP)
+    frontal = np.arcsin(np.clip(np.sum(axis * sideways, axis=1), -1.0, 1.0))
+    return np.column_stack([sagittal, frontal])
+
+
+def thigh_features(thigh: Rotation, rate_hz: float) -> np.ndarray:
+    """(F, 3) float32 [θ rad, θ rate rad/s, ψ rad] of the thigh's orientations at ``rate_hz``."""
+    angles = thigh_angles_rad(thigh)
+    sagittal = np.unwrap(angles[:, 0])
+    rate = np.zeros_like(sagittal)
+    rate[1:] = np.diff(sagittal) * rate_hz  # backward difference: causal
+    return np.column_stack([sagittal, rate, angles[:, 1]]).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class ThighConfig:
+    n_frames: int = 25  # 0.5 s at 50 Hz
+    n_features: int = 3
+    hidden: int = 128
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class ThighRegressor(nn.Module):
+    """(B, W, 3) raw feature windows -> mean (B,) and log-variance (B,) of knee flexion in degrees."""
+
+    def __init__(self, config: ThighConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.register_buffer("feature_mean", torch.zeros(config.n_features))
+        self.register_buffer("feature_std", torch.ones(config.n_features))
+        self.register_buffer("knee_mean_deg", torch.zeros(()))
+        self.register_buffer("knee_std_deg", torch.ones(()))
+        width = config.n_frames * config.n_features
+        self.net = nn.Sequential(
+            nn.Linear(width, config.hidden), nn.GELU(), nn.Linear(config.hidden, config.hidden), nn.GELU(),
+            nn.Linear(config.hidden, 2),
+        )  # fmt: skip
+
+    def forward(self, windows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = ((windows - self.feature_mean) / self.feature_std).flatten(1)  # (B, W·3)
+        out = self.net(x)  # (B, 2), in the knee's normalised units
+        mean = out[:, 0] * self.knee_std_deg + self.knee_mean_deg
+        logvar = out[:, 1] + 2.0 * torch.log(self.knee_std_deg)
+        return mean, logvar
+
+
+def feature_windows(features: np.ndarray, n_frames: int) -> np.ndarray:
+    """(F, 3) -> (F - W + 1, W, 3): the window ending at each frame from the W-th on."""
+    return np.lib.stride_tricks.sliding_window_view(features, n_frames, axis=0).transpose(0, 2, 1)

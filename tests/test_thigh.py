@@ -1,0 +1,33 @@
+"""The thigh-only estimator: its angles, and that it learns the knee from the thigh on real data."""
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from aepm.splits import split_files
+from fusion.thigh import thigh_angles_rad
+from fusion.thigh_training import ThighTrainSettings, estimate_thigh, load_thigh, thigh_track, train_thigh
+
+
+def test_thigh_angles_are_flexion_and_lean_whatever_the_heading():
+    flexed = Rotation.from_rotvec([[-np.radians(30.0), 0.0, 0.0], [-np.radians(95.0), 0.0, 0.0]])  # hip flexion
+    leaning = Rotation.from_rotvec([[0.0, 0.0, np.radians(10.0)]])
+    np.testing.assert_allclose(np.degrees(thigh_angles_rad(flexed)), [[30.0, 0.0], [95.0, 0.0]], atol=1e-9)
+    np.testing.assert_allclose(np.degrees(thigh_angles_rad(leaning)), [[0.0, 10.0]], atol=1e-9)
+    turned = Rotation.from_rotvec([[0.0, 2.0, 0.0]]) * flexed
+    np.testing.assert_allclose(thigh_angles_rad(turned), thigh_angles_rad(flexed), atol=1e-9)
+
+
+def test_thigh_estimator_learns_the_knee_from_the_thigh(data_root, tmp_path):
+    settings = ThighTrainSettings(data_root=str(data_root), run_dir=str(tmp_path), steps=600, datasets=("cmu_bvh",))
+    summary = train_thigh(settings)
+    model = load_thigh(tmp_path / "thigh.pt")
+    errors, spreads = [], []
+    for file in split_files(data_root, "validation", ("cmu_bvh",)):
+        track = thigh_track(file)
+        mean, variance = estimate_thigh(model, track)
+        assert np.all(np.isfinite(mean)) and np.all(variance > 0)
+        errors.append(mean - track.knee_flexion_deg[24:])
+        spreads.append(track.knee_flexion_deg[24:] - track.knee_flexion_deg[24:].mean())
+    rmse, constant = (float(np.sqrt(np.mean(np.concatenate(a) ** 2))) for a in (errors, spreads))
+    assert abs(rmse - summary["best_validation"]["rmse_deg"]) < 0.01
+    assert rmse < 0.7 * constant, (rmse, constant)
