@@ -1,0 +1,117 @@
+"""Kalman fusion of knee-angle estimates from several sources (AEPM, thigh-only), with filterpy.
+
+State: knee flexion (deg) and its rate (deg/s), a constant-velocity model driven by white
+acceleration. Each source's estimate is a measurement of the angle with its own variance, at its
+own time stamp; the filter predicts to that time and updates. An update whose normalised
+innovation squared (NIS) exceeds the gate is rejected as an outlier and counted. A source that has
+not been accepted for ``source_timeout_s`` counts as missing: the status is ``degraded`` with one
+of two sources, ``no_input`` with none, and the variance keeps growing with the prediction. No
+non-finite value is accepted, and none can leave the filter (the state is reset if one appears).
+
+The same class serves batch evaluation (feed the sources' time series) and the live service.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+
+
+@dataclass(frozen=True)
+class FusionSettings:
+    # Knee accelerations reach a few thousand deg/s² in gait; the spectral density sets how fast
+    # the prediction's variance grows without measurements.
+    acceleration_psd_deg2_s3: float = 4.0e5
+    nis_gate: float = 11.0  # chi-square, 1 dof: p = 0.001
+    source_timeout_s: float = 0.2
+    initial_var_deg2: float = 2500.0
+    max_var_deg2: float = 1.0e4  # a prediction left alone this long is no estimate at all
+    plausible_deg: tuple[float, float] = (-45.0, 200.0)  # a measured knee angle outside is invalid
+    sources: tuple[str, ...] = ("aepm", "thigh")
+
+
+@dataclass(frozen=True)
+class FusedEstimate:
+    t_s: float
+    angle_deg: float
+    var_deg2: float
+    status: str  # "ok" | "degraded" | "no_input"
+    fresh_sources: tuple[str, ...]
+
+
+@dataclass
+class FusionCounters:
+    accepted: dict[str, int] = field(default_factory=dict)
+    gated: dict[str, int] = field(default_factory=dict)
+    invalid: dict[str, int] = field(default_factory=dict)
+    nis_sum: float = 0.0
+    nis_count: int = 0
+
+    @property
+    def mean_nis(self) -> float:
+        return self.nis_sum / self.nis_count if self.nis_count else float("nan")
+
+
+class KneeFusion:
+    def __init__(self, settings: FusionSettings | None = None) -> None:
+        self.settings = settings or FusionSettings()
+        self.counters = FusionCounters()
+        self._kf = KalmanFilter(dim_x=2, dim_z=1)
+        self._kf.H = np.array([[1.0, 0.0]])
+        self._t_s: float | None = None
+        self._last_accepted: dict[str, float] = {}
+        self._reset(0.0)
+
+    def _reset(self, angle_deg: float) -> None:
+        self._kf.x = np.array([[angle_deg], [0.0]])
+        self._kf.P = np.diag([self.settings.initial_var_deg2, 1.0e4])
+
+    def _predict_to(self, t_s: float) -> None:
+        if self._t_s is None:
+            self._t_s = t_s
+            return
+        dt = t_s - self._t_s
+        if dt <= 0.0:
+            return  # a measurement at or before the filter's time updates the current state
+        self._kf.F = np.array([[1.0, dt], [0.0, 1.0]])
+        self._kf.Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=self.settings.acceleration_psd_deg2_s3)
+        self._kf.predict()
+        self._t_s = t_s
+
+    def update(self, source: str, t_s: float, mean_deg: float, var_deg2: float) -> bool:
+        """One source's estimate; False (and counted) when invalid or gated out."""
+        low, high = self.settings.plausible_deg
+        valid = np.isfinite(t_s) and low <= mean_deg <= high and 0.0 < var_deg2 <= self.settings.max_var_deg2
+        if not valid:
+            self.counters.invalid[source] = self.counters.invalid.get(source, 0) + 1
+            return False
+        first = self._t_s is None
+        self._predict_to(t_s)
+        if first or self._no_source_fresh(t_s):
+            self._reset(mean_deg)  # nothing recent to gate against: start from this measurement
+        innovation = mean_deg - float(self._kf.x[0, 0])
+        nis = innovation**2 / (float(self._kf.P[0, 0]) + var_deg2)
+        if nis > self.settings.nis_gate:
+            self.counters.gated[source] = self.counters.gated.get(source, 0) + 1
+            return False
+        self._kf.update(np.array([[mean_deg]]), R=np.array([[var_deg2]]))
+        if not (np.all(np.isfinite(self._kf.x)) and np.all(np.isfinite(self._kf.P))):
+            self._reset(mean_deg)
+        self.counters.nis_sum += nis
+        self.counters.nis_count += 1
+        self.counters.accepted[source] = self.counters.accepted.get(source, 0) + 1
+        self._last_accepted[source] = t_s
+        return True
+
+    def _no_source_fresh(self, t_s: float) -> bool:
+        return not any(t_s - t <= self.settings.source_timeout_s for t in self._last_accepted.values())
+
+    def estimate(self, t_s: float) -> FusedEstimate:
+        """The state predicted to ``t_s`` (at or after the last update), with its status."""
+        self._predict_to(t_s)
+        timeout = self.settings.source_timeout_s
+        fresh = tuple(s for s in self.settings.sources if t_s - self._last_accepted.get(s, -np.inf) <= timeout)
+        status = "ok" if len(fresh) == len(self.settings.sources) else ("degraded" if fresh else "no_input")
+        var = min(float(self._kf.P[0, 0]), self.settings.max_var_deg2)
+        return FusedEstimate(t_s, float(self._kf.x[0, 0]), var, status, fresh)

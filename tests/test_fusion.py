@@ -1,0 +1,65 @@
+"""Kalman fusion: agreement narrows, outliers are gated, silence degrades, nothing non-finite leaves."""
+
+import numpy as np
+
+from fusion.kalman import KneeFusion
+
+
+def _walk_deg(t_s: np.ndarray) -> np.ndarray:
+    return 30.0 + 25.0 * np.sin(2 * np.pi * t_s)  # a knee swinging once a second
+
+
+def test_two_agreeing_sources_give_a_narrower_estimate_than_either():
+    fusion, rng = KneeFusion(), np.random.default_rng(0)
+    errors = []
+    for t in np.arange(0.0, 10.0, 0.02):
+        fusion.update("aepm", t, _walk_deg(t) + rng.normal(0, 3.0), 9.0)
+        fusion.update("thigh", t, _walk_deg(t) + rng.normal(0, 6.0), 36.0)
+        estimate = fusion.estimate(t)
+        errors.append(estimate.angle_deg - _walk_deg(t))
+        assert estimate.status == "ok"
+    assert estimate.var_deg2 < 9.0
+    assert np.sqrt(np.mean(np.square(errors[100:]))) < 3.0
+    assert 0.5 < fusion.counters.mean_nis < 1.5
+
+
+def test_an_outlier_is_gated_and_counted():
+    fusion = KneeFusion()
+    for t in np.arange(0.0, 2.0, 0.02):
+        fusion.update("aepm", t, _walk_deg(t), 4.0)
+    assert not fusion.update("aepm", 2.0, _walk_deg(2.0) + 90.0, 4.0)
+    assert fusion.counters.gated == {"aepm": 1}
+    assert abs(fusion.estimate(2.0).angle_deg - _walk_deg(2.0)) < 3.0
+
+
+def test_a_silent_source_degrades_the_estimate_and_its_return_recovers_it():
+    fusion = KneeFusion()
+    times = np.arange(0.0, 12.0, 0.02)
+    statuses, variances = [], []
+    for t in times:
+        fusion.update("thigh", t, _walk_deg(t), 36.0)
+        if not 4.0 <= t < 9.0:  # AEPM stops for 5 s
+            fusion.update("aepm", t, _walk_deg(t), 9.0)
+        estimate = fusion.estimate(t)
+        statuses.append(estimate.status)
+        variances.append(estimate.var_deg2)
+    statuses, variances = np.array(statuses), np.array(variances)
+    assert set(statuses[(times > 4.3) & (times < 9.0)]) == {"degraded"}
+    assert variances[(times > 5.0) & (times < 9.0)].mean() > 2 * variances[(times > 2.0) & (times < 4.0)].mean()
+    assert set(statuses[times >= 9.2]) == {"ok"}
+    alone = KneeFusion()
+    alone.update("aepm", 0.0, 10.0, 9.0)
+    assert alone.estimate(1.0).status == "no_input" and alone.estimate(1.0).var_deg2 > 9.0
+
+
+def test_non_finite_input_is_rejected_and_never_leaves_the_filter():
+    fusion, rng = KneeFusion(), np.random.default_rng(1)
+    garbage = [np.nan, np.inf, -np.inf, 1e308, -1e308, 0.0]
+    for k, t in enumerate(np.arange(0.0, 4.0, 0.02)):
+        fusion.update(
+            "aepm", t, float(rng.choice(garbage)) if k % 3 == 0 else 20.0, float(rng.choice([9.0, np.nan, -1.0, 0.0]))
+        )
+        fusion.update("thigh", float(rng.choice([t, np.nan])), 20.0, 36.0)
+        estimate = fusion.estimate(t)
+        assert np.isfinite(estimate.angle_deg) and np.isfinite(estimate.var_deg2) and estimate.var_deg2 > 0
+    assert fusion.counters.invalid["aepm"] > 0 and fusion.counters.invalid["thigh"] > 0
