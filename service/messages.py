@@ -1,0 +1,96 @@
+"""Wire format of DESIGN.md as pydantic models: what the service accepts and what it publishes.
+
+Incoming IMU batches are validated strictly: version, shapes, finite numbers, time stamps strictly
+increasing, and physical plausibility (a body-worn IMU's ranges: ±2000 deg/s, ±16 g). A batch
+that fails is rejected as a whole with a one-line reason, which the service counts by kind.
+"""
+
+import math
+from itertools import pairwise
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
+
+MAX_GYR_RAD_S = math.radians(2000.0)
+MAX_ACC_M_S2 = 16 * 9.81
+MAX_SAMPLES_PER_BATCH = 1000
+
+Vector = tuple[float, float, float]
+
+
+class ImuBatch(BaseModel):
+    """``kneestream/<device>/imu/<segment>``: ``kneestream.ImuBatch/1``."""
+
+    model_config = ConfigDict(extra="ignore", frozen=True)
+
+    v: Literal[1]
+    t: list[float]
+    gyr: list[Vector]
+    acc: list[Vector]
+    mag: list[Vector] | None = None
+
+    @field_validator("t")
+    @classmethod
+    def _times(cls, t: list[float]) -> list[float]:
+        if not 1 <= len(t) <= MAX_SAMPLES_PER_BATCH:
+            raise ValueError(f"a batch has 1 to {MAX_SAMPLES_PER_BATCH} samples, not {len(t)}")
+        if not all(math.isfinite(x) for x in t):
+            raise ValueError("time stamps must be finite")
+        if any(b <= a for a, b in pairwise(t)):
+            raise ValueError("time stamps must increase strictly")
+        return t
+
+    @field_validator("gyr", "acc", "mag")
+    @classmethod
+    def _finite(cls, rows: list[Vector] | None) -> list[Vector] | None:
+        if rows is not None and not all(math.isfinite(x) for row in rows for x in row):
+            raise ValueError("samples must be finite numbers")
+        return rows
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "ImuBatch":
+        n = len(self.t)
+        if len(self.gyr) != n or len(self.acc) != n or (self.mag is not None and len(self.mag) != n):
+            raise ValueError(f"gyr, acc and mag must have one row per time stamp ({n})")
+        if any(math.sqrt(sum(x * x for x in row)) > MAX_GYR_RAD_S for row in self.gyr):
+            raise ValueError("gyroscope reading beyond 2000 deg/s: implausible")
+        if any(math.sqrt(sum(x * x for x in row)) > MAX_ACC_M_S2 for row in self.acc):
+            raise ValueError("accelerometer reading beyond 16 g: implausible")
+        return self
+
+
+def parse_imu_batch(payload: bytes) -> ImuBatch:
+    """The batch, or ValueError with a one-line reason (``kind: detail``)."""
+    try:
+        return ImuBatch.model_validate_json(payload)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "message"
+        kind = "not_json" if first["type"] == "json_invalid" else "invalid"
+        raise ValueError(f"{kind}: {where}: {first['msg']}") from None
+
+
+class SourceEstimate(BaseModel):
+    mean_deg: float
+    var_deg2: float
+
+
+class KneeEstimate(BaseModel):
+    """``kneestream/<device>/knee/estimate``: ``kneestream.KneeEstimate/1``."""
+
+    v: Literal[1] = 1
+    t: float
+    angle_deg: float
+    var_deg2: float
+    aepm: SourceEstimate | None
+    thigh: SourceEstimate | None
+    status: Literal["ok", "degraded", "calibrating", "no_input"]
+    latency_ms: float
+
+
+class TruthMessage(BaseModel):
+    """``kneestream/<device>/truth/knee``, published by ``kneestream replay``."""
+
+    v: Literal[1] = 1
+    t: float
+    angle_deg: float
