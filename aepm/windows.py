@@ -104,14 +104,18 @@ def track_from_imu(
     recording, category = _load(file, format, rig)
     truth = segment_orientations(resample(recording.motion, MODEL_RATE_HZ), recording.rig)
     suit = synthesize(recording, PRESETS[preset].segments, noise=noise, seed=seed)
-    frame_times = suit.motion_start_s + np.arange(truth.n_frames) / MODEL_RATE_HZ
+    # One frame before the first, so that the root's heading rate at the first frame is measured
+    # as a live stream measures it (from the frame before), not set to zero.
+    frame_times = suit.motion_start_s + np.arange(-1, truth.n_frames) / MODEL_RATE_HZ
     front = run_front_end(suit.streams, suit.rate_hz, frame_times).orientations
-    # The right shank carries the prosthesis, not a sensor: its token is masked; the truth fills it.
-    shank = truth.quats[:, [truth.segments.index("r_shank")]]
+    # The right shank carries the prosthesis, not a sensor: its token is masked (any value does).
+    shank = np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(frame_times), 1, 4))
     orientations = SegmentOrientations(
         MODEL_RATE_HZ, (*front.segments, "r_shank"), np.concatenate([front.quats, shank], axis=1)
     )
-    tokens = joint_tokens(orientations, PRESETS[preset])
+    tokens = joint_tokens(orientations, PRESETS[preset])[1:]
+    # The knee token is the truth the evaluation scores against: the mocap's knee, not the IMU thigh's.
+    tokens[:, PRESETS[preset].knee_index] = (truth.rotation("r_thigh").inv() * truth.rotation("r_shank")).as_rotvec()
     return TokenTrack(recording.motion.source, category, tokens.astype(np.float32), knee_flexion_deg(truth))
 
 

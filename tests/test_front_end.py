@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from aepm.windows import track_from_file, track_from_imu
 from imu_pose.calibration import CalibrationError
 from imu_pose.canonical import segment_orientations
+from imu_pose.datasets import describe
 from imu_pose.front_end import StreamingFrontEnd, run_front_end
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationFilter
@@ -140,3 +142,17 @@ def test_streaming_front_end_fed_a_few_samples_at_a_time_equals_batch(data_root)
             live.forget_before(due[-1])
     assert live.calibration.facing_rad == pytest.approx(batch.calibration.facing_rad, abs=1e-12)
     np.testing.assert_allclose(np.concatenate(frames), batch.orientations.quats, atol=1e-9)
+
+
+def test_an_imu_track_scores_against_the_mocap_knee(data_root):
+    """Through the front end every token but the knee comes from the IMUs; the (masked) knee token
+    holds the mocap truth the evaluation scores against."""
+    file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
+    imu = track_from_imu(file, "sparse8", NOISE_PROFILES["mems"], seed=2)
+    mocap = track_from_file(file, "sparse8")
+    knee = PRESETS["sparse8"].knee_index
+    assert imu.tokens.shape == mocap.tokens.shape
+    np.testing.assert_allclose(imu.tokens[:, knee], mocap.tokens[:, knee], atol=1e-5)
+    np.testing.assert_allclose(imu.knee_flexion_deg, mocap.knee_flexion_deg)
+    sternum = (Rotation.from_rotvec(imu.tokens[:, 1]).inv() * Rotation.from_rotvec(mocap.tokens[:, 1])).magnitude()
+    assert 0.0 < np.degrees(np.sqrt(np.mean(sternum**2))) < 5.0  # the sternum token: IMU, not a copy
