@@ -75,6 +75,12 @@ class ThighRegressor(nn.Module):
         logvar = out[:, 1] + 2.0 * torch.log(self.knee_std_deg)
         return mean, logvar
 
+    @torch.no_grad()
+    def estimate_window(self, window: np.ndarray) -> tuple[float, float]:
+        """One (W, 3) window of raw features -> knee flexion mean (deg) and variance (deg²)."""
+        mean, logvar = self(torch.from_numpy(np.ascontiguousarray(window, dtype=np.float32))[None])
+        return float(mean[0]), float(torch.exp(logvar[0]))
+
 
 def feature_windows(features: np.ndarray, n_frames: int) -> np.ndarray:
     """(F, 3) -> (F - W + 1, W, 3): the window ending at each frame from the W-th on."""

@@ -1,6 +1,6 @@
 """The one in-memory motion type every reader returns."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -36,6 +36,12 @@ class Motion:
     @property
     def root_position_m(self) -> np.ndarray:
         return self.translations_m[:, 0]
+
+    def from_frame(self, first: int) -> "Motion":
+        """The motion from frame ``first`` on."""
+        raw = None if self.raw_expmap is None else self.raw_expmap[first:]
+        return replace(self, local_quats=self.local_quats[first:], translations_m=self.translations_m[first:],
+                       raw_expmap=raw)  # fmt: skip
 
     def global_pose(self) -> GlobalPose:
         return forward_kinematics(self.skeleton, self.local_quats, self.translations_m)

@@ -43,6 +43,12 @@ def load_recording(
     if chosen.unit_m != 1.0:
         skeleton = replace(motion.skeleton, offsets_m=motion.skeleton.offsets_m * chosen.unit_m)
         motion = replace(motion, skeleton=skeleton, translations_m=motion.translations_m * chosen.unit_m)
+    if chosen.lead_in_frames:
+        if motion.n_frames <= chosen.lead_in_frames + 1:
+            raise MotionFileError(
+                path, f"only {motion.n_frames} frames: its rig drops the first {chosen.lead_in_frames}"
+            )
+        motion = motion.from_frame(chosen.lead_in_frames)
     declared_rate_hz = motion.rate_hz
     if rate_hz is not None:
         motion = replace(motion, rate_hz=float(rate_hz))

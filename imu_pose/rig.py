@@ -5,6 +5,7 @@ A mapping is a small TOML file (the built-in ones are in ``imu_pose/rigs/``)::
     name = "my_rig"
     unit_m = 0.01          # one file length unit in metres
     up = "+y"              # the rig's world up axis: "+y" or "+z"
+    lead_in_frames = 0     # frames at the start of every file to drop (default 0)
 
     [segments]             # canonical segment -> the joint whose rotation moves it
     pelvis = { joint = "Hips", tip = "Spine" }
@@ -62,6 +63,7 @@ class Rig:
     unit_m: float
     up: str
     segments: dict[str, SegmentMapping]
+    lead_in_frames: int = 0  # frames at the start of every file that are no part of the motion
 
     @property
     def world_to_canonical(self) -> Rotation:
@@ -143,7 +145,7 @@ def parse_rig(text: str, source: str) -> Rig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise MotionFileError(source, f"not valid TOML ({error})") from None
-    unknown = set(data) - {"name", "unit_m", "up", "segments"}
+    unknown = set(data) - {"name", "unit_m", "up", "segments", "lead_in_frames"}
     if unknown:
         raise MotionFileError(source, f"unknown key(s) {', '.join(sorted(unknown))}")
     unit_m = data.get("unit_m", 1.0)
@@ -183,4 +185,7 @@ def parse_rig(text: str, source: str) -> Rig:
                 raise MotionFileError(source, f"segment {segment}: turn must be three numbers (degrees)")
             turn = (float(turn[0]), float(turn[1]), float(turn[2]))
         segments[segment] = SegmentMapping(entry["joint"], tip, axes, turn)
-    return Rig(str(data.get("name", source)), float(unit_m), up, segments)
+    lead_in = data.get("lead_in_frames", 0)
+    if not isinstance(lead_in, int) or lead_in < 0:
+        raise MotionFileError(source, f"lead_in_frames must be a whole number of frames, got {lead_in!r}")
+    return Rig(str(data.get("name", source)), float(unit_m), up, segments, lead_in)

@@ -3,7 +3,8 @@
 For each instrumented segment a sensor is mounted at a rotation and a lever arm on it (seeded,
 plausible ranges). The stream starts with the calibration protocol (``imu_pose.calibration_protocol``)
 facing the recording's initial heading, a smooth move into the first frame (``transition_s``),
-then the motion. At the IMU rate:
+then the motion, all low-passed at 12 Hz (``low_pass``). At the IMU rate, saturating at
+±2000 deg/s and ±16 g per axis as the device would (mocap glitches still reach that now and then):
 
 - gyroscope: body-frame angular velocity from the orientation increments of a smooth (C2) rotation
   spline, ``ω[k] = log(R[k-1]⁻¹ R[k]) · rate`` (so integrating it reproduces the orientation);
@@ -20,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.signal import butter, filtfilt
 from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
 from imu_pose.calibration_protocol import protocol_orientations
@@ -29,6 +31,10 @@ from imu_pose.recording import Recording
 from imu_pose.segments import TPOSE_BONE_DIRECTION
 
 GRAVITY_M_S2 = np.array([0.0, -G_M_S2, 0.0])
+BODY_BANDWIDTH_HZ = 12.0  # what a body-worn IMU senses of the motion (see ``low_pass``)
+# Full-scale ranges of the simulated device (BMI270 class), per axis: readings saturate there.
+GYRO_RANGE_RAD_S = float(np.radians(2000.0))
+ACC_RANGE_M_S2 = 16 * G_M_S2
 FIELD_UT = 49.0
 INCLINATION_DEG = 65.0
 # canonical (X, Y, Z) -> ENU: X is east, Y up, Z south
@@ -113,6 +119,24 @@ def _with_calibration(
     return extended, np.concatenate([held, positions]), n_before
 
 
+def low_pass(quats: np.ndarray, positions: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-phase Butterworth low-pass (``BODY_BANDWIDTH_HZ``, at most 0.4 of the rate) of segment
+    orientations (F, S, 4) and joint positions (F, S, 3): optical mocap jitters by millimetres and
+    flips a joint now and then, which differentiation turns into tens of g and thousands of deg/s
+    that a body-worn IMU on soft tissue never sees; and the recording's first frame, reached from
+    the protocol's last pose, starts with a velocity that would otherwise appear in one frame."""
+    cutoff_hz = min(BODY_BANDWIDTH_HZ, 0.4 * rate_hz)
+    b, a = butter(2, cutoff_hz / (rate_hz / 2))
+    signs = np.sign(np.sum(quats[1:] * quats[:-1], axis=-1))  # q and -q: keep each track continuous
+    continuous = (
+        quats
+        * np.concatenate([np.ones((1, quats.shape[1])), np.cumprod(np.where(signs < 0, -1.0, 1.0), axis=0)])[..., None]
+    )
+    smooth = filtfilt(b, a, continuous, axis=0)
+    smooth /= np.linalg.norm(smooth, axis=-1, keepdims=True)
+    return smooth, filtfilt(b, a, positions, axis=0)
+
+
 def synthesize(
     recording: Recording,
     segments: tuple[str, ...],
@@ -135,6 +159,7 @@ def synthesize(
     quats, positions, first_frame = _with_calibration(
         orientations.quats[:, index], positions, tuple(segments), motion.rate_hz, transition_s
     )
+    quats, positions = low_pass(quats, positions, motion.rate_hz)
     mocap_t = np.arange(len(quats)) / motion.rate_hz
     n_samples = int(np.floor(mocap_t[-1] * imu_rate_hz)) + 1
     t = np.arange(n_samples) / imu_rate_hz
@@ -159,6 +184,7 @@ def synthesize(
                 world_field[active] += disturbance.field_ut
         mag = at_samples.inv().apply(world_field)
         gyr, acc, mag = noise.corrupt(gyr, acc, mag, imu_rate_hz, rng)
+        gyr, acc = np.clip(gyr, -GYRO_RANGE_RAD_S, GYRO_RANGE_RAD_S), np.clip(acc, -ACC_RANGE_M_S2, ACC_RANGE_M_S2)
         stamps = t + rng.normal(0.0, noise.time_jitter_s, n_samples) if noise.time_jitter_s else t.copy()
         kept = rng.random(n_samples) >= noise.drop_probability
         kept[0] = True

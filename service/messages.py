@@ -1,8 +1,10 @@
 """Wire format of DESIGN.md as pydantic models: what the service accepts and what it publishes.
 
 Incoming IMU batches are validated strictly: version, shapes, finite numbers, time stamps strictly
-increasing, and physical plausibility (a body-worn IMU's ranges: ±2000 deg/s, ±16 g). A batch
-that fails is rejected as a whole with a one-line reason, which the service counts by kind.
+increasing, and physical plausibility: a body-worn IMU's full-scale ranges, ±2000 deg/s and ±16 g
+per axis (a saturated reading sits at the range; beyond it, with 1 % of slack, it cannot come
+from such a device). A batch that fails is rejected as a whole with a one-line reason, which the
+service counts by kind.
 """
 
 import math
@@ -11,8 +13,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
 
-MAX_GYR_RAD_S = math.radians(2000.0)
-MAX_ACC_M_S2 = 16 * 9.81
+MAX_GYR_RAD_S = 1.01 * math.radians(2000.0)
+MAX_ACC_M_S2 = 1.01 * 16 * 9.81
 MAX_SAMPLES_PER_BATCH = 1000
 
 Vector = tuple[float, float, float]
@@ -52,9 +54,9 @@ class ImuBatch(BaseModel):
         n = len(self.t)
         if len(self.gyr) != n or len(self.acc) != n or (self.mag is not None and len(self.mag) != n):
             raise ValueError(f"gyr, acc and mag must have one row per time stamp ({n})")
-        if any(math.sqrt(sum(x * x for x in row)) > MAX_GYR_RAD_S for row in self.gyr):
+        if any(abs(x) > MAX_GYR_RAD_S for row in self.gyr for x in row):
             raise ValueError("gyroscope reading beyond 2000 deg/s: implausible")
-        if any(math.sqrt(sum(x * x for x in row)) > MAX_ACC_M_S2 for row in self.acc):
+        if any(abs(x) > MAX_ACC_M_S2 for row in self.acc for x in row):
             raise ValueError("accelerometer reading beyond 16 g: implausible")
         return self
 

@@ -31,10 +31,13 @@ def test_knee_flexion_agrees_across_formats(data_root, expmap, bvh):
     if not (expmap_path.is_file() and bvh_path.is_file()):
         pytest.skip("cross-format pair not in the shared data")
     from_expmap = _knees(load_recording(expmap_path, "cmu-expmap"))
-    from_bvh = _knees(load_recording(bvh_path, "bvh"))
+    bvh_recording = load_recording(bvh_path, "bvh")
+    from_bvh = _knees(bvh_recording)
+    lead_in = bvh_recording.rig.lead_in_frames  # the BVH copy starts that much later
     for side in ("l", "r"):
-        rmse, lag = aligned_rmse(from_expmap[side], from_bvh[side], max_lag=12)
-        assert abs(lag) <= 2, f"{side} knee: the copies should be aligned within 2 frames"
+        rmse, lag = aligned_rmse(from_expmap[side], from_bvh[side], max_lag=16)
+        assert abs(lag - lead_in) <= 2, f"{side} knee: the copies should be aligned within 2 frames"
         assert rmse < 4.0, f"{side} knee RMSE {rmse:.2f} deg"
-        n = min(len(from_expmap[side]), len(from_bvh[side]))
-        assert np.corrcoef(from_expmap[side][:n], from_bvh[side][:n])[0, 1] > 0.98
+        expmap_part = from_expmap[side][lead_in:]
+        n = min(len(expmap_part), len(from_bvh[side]))
+        assert np.corrcoef(expmap_part[:n], from_bvh[side][:n])[0, 1] > 0.98

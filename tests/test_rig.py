@@ -17,7 +17,7 @@ def test_user_mapping_file_equals_the_built_in(data_root, tmp_path):
     }  # fmt: skip
     mapping = tmp_path / "mine.toml"
     mapping.write_text(
-        'name = "mine"\nunit_m = 0.01\nup = "+y"\n[segments]\n'
+        'name = "mine"\nunit_m = 0.01\nup = "+y"\nlead_in_frames = 8\n[segments]\n'
         + "".join(f'{segment} = "{joint}"\n' for segment, joint in names.items())
     )
     path = data_root / "cmu_bvh/02_01.bvh.gz"

@@ -1,0 +1,67 @@
+"""The device pipeline, fed message by message, gives the offline evaluation's numbers."""
+
+import numpy as np
+import pytest
+import torch
+
+from aepm.evaluate import estimate_track
+from aepm.model import AEPM
+from aepm.train import TrainSettings
+from aepm.windows import MODEL_RATE_HZ, track_from_imu
+from imu_pose.datasets import describe
+from imu_pose.noise import NOISE_PROFILES
+from imu_pose.presets import PRESETS
+from imu_pose.recording import load_recording
+from imu_pose.synthetic import synthesize
+from service.messages import ImuBatch
+from service.pipeline import DevicePipeline, PipelineSettings
+
+
+def _model(preset: str) -> AEPM:
+    torch.manual_seed(0)
+    model = AEPM(TrainSettings(preset=preset).model_config()).eval()
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.normal_(0.0, 0.2)
+    return model
+
+
+def _batches(suit, size: int) -> list[tuple[str, ImuBatch]]:
+    """Every sensor's samples in batches of ``size``, interleaved in time as a network delivers them."""
+    messages = []
+    for segment, stream in suit.streams.items():
+        for k in range(0, len(stream.t_s), size):
+            part = slice(k, k + size)
+            batch = ImuBatch(v=1, t=stream.t_s[part].tolist(), gyr=stream.gyr_rad_s[part].tolist(),
+                             acc=stream.acc_m_s2[part].tolist(), mag=stream.mag_ut[part].tolist())  # fmt: skip
+            messages.append((segment, batch))
+    return sorted(messages, key=lambda m: m[1].t[-1])
+
+
+def test_live_estimates_equal_offline_evaluation(data_root):
+    file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
+    model = _model("legs4")
+    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+    suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=1)
+    offline = estimate_track(model, track_from_imu(file, "legs4", NOISE_PROFILES["mems"], seed=1), "legs4")
+    pipeline = DevicePipeline(PipelineSettings(preset="legs4"), model)
+    estimates = [e for segment, batch in _batches(suit, 7) for e in pipeline.push(segment, batch)]
+    first_offline_s = suit.motion_start_s + 24 / MODEL_RATE_HZ
+    live = {round(e.t * MODEL_RATE_HZ): e for e in estimates}
+    compared = 0
+    for k, mean_deg in enumerate(offline.mean_deg):
+        index = round(first_offline_s * MODEL_RATE_HZ) + k
+        if index in live:
+            assert live[index].aepm.mean_deg == pytest.approx(float(mean_deg), abs=1e-4)
+            compared += 1
+    assert compared >= len(offline.mean_deg) - 2  # the stream's last frames may end with it
+    assert all(e.status in ("ok", "degraded") and np.isfinite(e.angle_deg) for e in estimates)
+
+
+def test_out_of_order_batches_are_refused(data_root):
+    pipeline = DevicePipeline(PipelineSettings(preset="legs4"), _model("legs4"))
+    batch = ImuBatch(v=1, t=[1.0, 1.01], gyr=[(0, 0, 0)] * 2, acc=[(0, 0, 9.81)] * 2, mag=None)
+    assert pipeline.push("pelvis", batch) == []
+    with pytest.raises(ValueError, match="out_of_order"):
+        pipeline.push("pelvis", batch)
+    assert pipeline.push("r_shank", batch) == []  # not a sensor of the preset: ignored
