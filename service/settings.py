@@ -1,0 +1,66 @@
+"""The daemon's configuration: flags over environment (``KNEESTREAM_*``) over a TOML file over
+defaults, validated by pydantic-settings; a bad value fails with one line naming the field.
+
+Defaults keep every byte on this machine: Zenoh in peer mode, listening on loopback, multicast
+scouting off (it would send packets to the network), no endpoints to connect to.
+"""
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, ValidationError, field_validator
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict, TomlConfigSettingsSource
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+
+
+class ServeSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="KNEESTREAM_", extra="forbid")
+
+    device: str = Field("demo", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    sensors: Literal["full", "sparse8", "legs4"] = "full"
+    weights: Path | None = None  # default: the shipped model of the preset
+    thigh_weights: Path | None = None  # the thigh-only estimator; none: AEPM alone
+    imu_rate_hz: float = Field(100.0, gt=0.0, le=2000.0)
+    mode: Literal["peer", "client"] = "peer"
+    listen: list[str] = Field(default_factory=lambda: [DEFAULT_LISTEN])
+    connect: list[str] = Field(default_factory=list)
+    use_mag: bool = True
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, endpoints: list[str]) -> list[str]:
+        for endpoint in endpoints:
+            if not endpoint.startswith(("tcp/", "udp/", "tls/", "quic/", "unixsock-stream/")):
+                raise ValueError(f"{endpoint!r} is no Zenoh endpoint such as {DEFAULT_LISTEN}")
+        return endpoints
+
+
+def load_settings(config_file: Path | None = None, **flags: object) -> ServeSettings:
+    """Settings from ``flags`` (those not None), the environment and ``config_file``; ValueError
+    with one line (``field: reason``) when any is invalid."""
+    if config_file is not None and not config_file.is_file():
+        raise ValueError(f"{config_file}: no such configuration file")
+
+    class FromFile(ServeSettings):
+        @classmethod
+        def settings_customise_sources(
+            cls,
+            settings_cls: type[BaseSettings],
+            init_settings: PydanticBaseSettingsSource,
+            env_settings: PydanticBaseSettingsSource,
+            dotenv_settings: PydanticBaseSettingsSource,
+            file_secret_settings: PydanticBaseSettingsSource,
+        ) -> tuple[PydanticBaseSettingsSource, ...]:
+            if config_file is None:
+                return init_settings, env_settings
+            return init_settings, env_settings, TomlConfigSettingsSource(settings_cls, toml_file=config_file)
+
+    try:
+        return FromFile(**{k: v for k, v in flags.items() if v is not None})
+    except ValidationError as error:
+        first = error.errors()[0]
+        field = ".".join(str(p) for p in first["loc"]) or "configuration"
+        raise ValueError(f"invalid configuration: {field}: {first['msg']}") from None
+    except ValueError as error:  # a TOML file that does not parse
+        raise ValueError(f"{config_file}: {str(error).splitlines()[0]}") from None
