@@ -24,6 +24,7 @@ from imu_pose.inspection import summarise
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationSettings
 from imu_pose.recording import FORMATS, load_recording
+from service.commands import add_commands
 from service.demo import run_demo
 
 _TRAIN_DEFAULTS = TrainSettings()
@@ -202,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
     demo.add_argument("--out", type=Path, default=Path("demo-output"), help="where the figure goes")
     demo.set_defaults(run=lambda a: run_demo(a.data, a.out))
+    add_commands(commands, FORMATS)
     return parser
 
 

@@ -35,7 +35,14 @@ class PipelineSettings:
 
 
 class DevicePipeline:
-    def __init__(self, settings: PipelineSettings, model: AEPM, thigh: ThighRegressor | None = None) -> None:
+    def __init__(
+        self,
+        settings: PipelineSettings,
+        model: AEPM,
+        thigh: ThighRegressor | None = None,
+        estimator: WindowEstimator | None = None,
+    ) -> None:
+        """``estimator``: the model's serving path, when one is already built (tracing takes a second)."""
         self.settings = settings
         self.preset = PRESETS[settings.preset]
         if model.config.n_tokens != self.preset.n_tokens:
@@ -45,7 +52,7 @@ class DevicePipeline:
             self.preset.segments, settings.imu_rate_hz, protocol_start_s=settings.protocol_start_s,
             use_mag=settings.use_mag,
         )  # fmt: skip
-        self.estimator = WindowEstimator(model)
+        self.estimator = estimator or WindowEstimator(model)
         self.thigh = thigh
         self.fusion = KneeFusion(FusionSettings(sources=("aepm", "thigh") if thigh else ("aepm",)))
         self.window: deque[np.ndarray] = deque(maxlen=model.config.n_frames)

@@ -1,0 +1,119 @@
+"""The service's commands: ``serve`` (the daemon), ``replay`` (a synthetic suit) and ``listen``."""
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from aepm.weights import default_weights, load_model
+from fusion.thigh_training import load_thigh
+from imu_pose.datasets import describe
+from imu_pose.noise import NOISE_PROFILES
+from imu_pose.presets import PRESETS
+from imu_pose.recording import load_recording
+from imu_pose.synthetic import synthesize
+from service.daemon import Daemon
+from service.listen import Listener
+from service.replay import publish, replay_messages
+from service.settings import DEFAULT_LISTEN, load_settings
+from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    return stop
+
+
+def _wait(stop: threading.Event, seconds: float | None = None) -> None:
+    waited = 0.0
+    while not stop.is_set() and (seconds is None or waited < seconds):
+        stop.wait(0.1)  # short waits: signals are handled between them
+        waited += 0.1
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    settings = load_settings(
+        args.config, device=args.device, sensors=args.sensors, weights=args.weights, mode=args.mode,
+        listen=args.listen, connect=args.connect,
+    )  # fmt: skip
+    model = load_model(settings.weights or default_weights(settings.sensors))
+    thigh = load_thigh(settings.thigh_weights) if settings.thigh_weights else None
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    stop = _stop_on_signals()
+    daemon = Daemon(settings, model, thigh)
+    try:
+        _wait(stop)
+    finally:
+        daemon.close()
+    return 0
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    if args.speed < 0:
+        raise ValueError(f"--speed must be 0 (as fast as possible) or positive, not {args.speed}")
+    stop = _stop_on_signals()
+    session = open_session("peer", [EPHEMERAL_LOOPBACK], args.connect or [DEFAULT_LISTEN])
+    try:
+        for path in args.mocap:
+            known = describe(path)
+            file_format, rig = (known.format, known.rig) if known and args.rig is None else (args.format, args.rig)
+            recording = load_recording(path, file_format, rig, rate_hz=known.rate_hz if known else None)
+            suit = synthesize(recording, PRESETS["full"].segments, imu_rate_hz=args.imu_rate,
+                              noise=NOISE_PROFILES[args.noise], seed=args.seed)  # fmt: skip
+            messages = replay_messages(args.device, suit, recording, args.samples_per_message)
+            sent = publish(session, messages, args.speed, stop, loop=args.loop)
+            print(f"{path}: {sent} messages, {suit.sample_times_s[-1]:.1f} s of sensor time", file=sys.stderr)
+    finally:
+        session.close()
+    return 0
+
+
+def run_listen(args: argparse.Namespace) -> int:
+    stop = _stop_on_signals()
+    session = open_session("peer", [EPHEMERAL_LOOPBACK], args.connect or [DEFAULT_LISTEN])
+    listener = Listener(session, args.device, args.truth, lambda line: print(line, flush=True))
+    try:
+        _wait(stop, args.duration)
+    finally:
+        listener.close()
+        session.close()
+    if args.truth:
+        print(f"RMSE against the truth: {listener.rmse_deg:.2f} deg over {listener.scored} estimates", file=sys.stderr)
+    return 0
+
+
+def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...]) -> None:
+    serve = commands.add_parser("serve", help="the daemon: IMU streams in, knee estimates out (Zenoh)")
+    serve.add_argument("--config", type=Path, help="a TOML file of settings (service/settings.py)")
+    serve.add_argument("--device")
+    serve.add_argument("--sensors", choices=("full", "sparse8", "legs4"))
+    serve.add_argument("--weights", type=Path)
+    serve.add_argument("--mode", choices=("peer", "client"))
+    serve.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (repeatable)")
+    serve.add_argument("--connect", action="append", help="Zenoh endpoint to connect to (repeatable)")
+    serve.set_defaults(run=run_serve)
+
+    replay = commands.add_parser("replay", help="publish a synthetic IMU suit made from mocap")
+    replay.add_argument("mocap", nargs="+", type=Path)
+    replay.add_argument("--format", choices=formats, default="bvh")
+    replay.add_argument("--rig")
+    replay.add_argument("--device", default="demo")
+    replay.add_argument("--imu-rate", type=float, default=100.0)
+    replay.add_argument("--noise", choices=tuple(NOISE_PROFILES), default="mems")
+    replay.add_argument("--seed", type=int, default=0)
+    replay.add_argument("--speed", type=float, default=1.0, help="1: real time; 0: as fast as possible")
+    replay.add_argument("--samples-per-message", type=int, default=1)
+    replay.add_argument("--loop", action="store_true")
+    replay.add_argument("--connect", action="append")
+    replay.set_defaults(run=run_replay)
+
+    listen = commands.add_parser("listen", help="print a device's estimates as JSON lines")
+    listen.add_argument("--device", default="demo")
+    listen.add_argument("--connect", action="append")
+    listen.add_argument("--truth", action="store_true", help="also the running RMSE against the truth key")
+    listen.add_argument("--duration", type=float, help="stop after this many seconds")
+    listen.set_defaults(run=run_listen)
