@@ -79,7 +79,10 @@ class Daemon:
                 continue
             if self.pipeline is None:
                 config = self.settings
-                start = PipelineSettings(config.sensors, config.imu_rate_hz, batch.t[0], config.use_mag)
+                # The protocol's clock: the first sample's time on the sample grid (jitter aside,
+                # every sensor's first sample then falls on the same instant).
+                start_s = round(batch.t[0] * config.imu_rate_hz) / config.imu_rate_hz
+                start = PipelineSettings(config.sensors, config.imu_rate_hz, start_s, config.use_mag)
                 self.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator)
             try:
                 estimates = self.pipeline.push(segment, batch)

@@ -1,5 +1,8 @@
 """``kneestream replay``: a synthetic sensor suit made from mocap, published as a device would.
 
+Messages block rather than drop when the network or the daemon falls behind (Zenoh's default for
+a put is to drop under congestion), so that a replay is the same data at any speed.
+
 Each sensor's samples go out as ``kneestream.ImuBatch/1`` messages of ``samples_per_message``
 consecutive samples, when the replay clock (sensor time / ``speed``) reaches the newest; the true
 knee flexion goes out on ``truth/knee`` at the model rate, from the recording's first frame.
@@ -65,7 +68,7 @@ def publish(session: zenoh.Session, messages: list[ReplayMessage], speed: float,
                 if delay > 0:
                     stop.wait(delay)
             payload = message.payload if offset_s == 0.0 else _shifted(message.payload, offset_s)
-            session.put(message.key, payload)
+            session.put(message.key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
             sent += 1
         if not loop:
             break
