@@ -199,10 +199,12 @@ def build_parser() -> argparse.ArgumentParser:
     orientation.add_argument("--report", type=Path, help="OUT.json")
     orientation.set_defaults(run=_orientation)
 
-    demo = commands.add_parser("demo", help="show what kneestream does on the shared recordings")
+    demo = commands.add_parser("demo", help="the live service on this machine: serve, replay a walk, listen")
     demo.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
-    demo.add_argument("--out", type=Path, default=Path("demo-output"), help="where the figure goes")
-    demo.set_defaults(run=lambda a: run_demo(a.data, a.out))
+    demo.add_argument("--recording", type=Path, help="a walk of your own (BVH or Human3.6M exp-map)")
+    demo.add_argument("--speed", type=float, default=2.0, help="replay speed (1: real time)")
+    demo.add_argument("--out", type=Path, default=Path("demo-output"), help="where the figure and log go")
+    demo.set_defaults(run=lambda a: run_demo(a.data, a.out, a.recording, a.speed))
     add_commands(commands, FORMATS)
     return parser
 

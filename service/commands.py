@@ -5,7 +5,10 @@ import logging
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
+
+import zenoh
 
 from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
@@ -58,6 +61,10 @@ def run_replay(args: argparse.Namespace) -> int:
     stop = _stop_on_signals()
     session = open_session("peer", [EPHEMERAL_LOOPBACK], args.connect or [DEFAULT_LISTEN])
     try:
+        if not args.no_wait and not _daemon_alive(session, args.device, stop):
+            raise ValueError(
+                f"no kneestream serve for device {args.device!r} answered within 20 s (--no-wait to send anyway)"
+            )
         for path in args.mocap:
             known = describe(path)
             file_format, rig = (known.format, known.rig) if known and args.rig is None else (args.format, args.rig)
@@ -70,6 +77,16 @@ def run_replay(args: argparse.Namespace) -> int:
     finally:
         session.close()
     return 0
+
+
+def _daemon_alive(session: zenoh.Session, device: str, stop: threading.Event, timeout_s: float = 20.0) -> bool:
+    """Wait for the daemon's liveliness token: messages sent before it subscribes are lost."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not stop.is_set():
+        if any(reply.ok is not None for reply in session.liveliness().get(f"kneestream/{device}/alive")):
+            return True
+        stop.wait(0.2)
+    return False
 
 
 def run_listen(args: argparse.Namespace) -> int:
@@ -109,6 +126,7 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     replay.add_argument("--samples-per-message", type=int, default=1)
     replay.add_argument("--loop", action="store_true")
     replay.add_argument("--connect", action="append")
+    replay.add_argument("--no-wait", action="store_true", help="send without waiting for the daemon")
     replay.set_defaults(run=run_replay)
 
     listen = commands.add_parser("listen", help="print a device's estimates as JSON lines")

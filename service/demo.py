@@ -1,11 +1,21 @@
-"""``kneestream demo``: what the project can do today, on the shared recordings.
+"""``kneestream demo``: the live service on this machine, in one command.
 
-It reads one walking trial from every dataset folder, reports what each holds, turns them into
-the canonical joint angles of every preset, checks the right knee of one CMU walk read from two
-formats against each other and draws the knee curves.
+It starts ``kneestream serve`` (Zenoh in peer mode on a loopback port, no router),
+``kneestream listen --truth`` and ``kneestream replay`` of a walking trial as three processes,
+shows the estimates as they arrive, then stops them and reports the RMSE against the truth, the
+estimates received per second against the model rate, and a figure of truth and estimate.
 """
 
+import json
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
 from pathlib import Path
+from typing import IO
 
 import matplotlib
 
@@ -13,60 +23,119 @@ matplotlib.use("Agg")  # files only: the demo runs on machines without a display
 import matplotlib.pyplot as plt
 import numpy as np
 
-from imu_pose.alignment import aligned_rmse
-from imu_pose.canonical import segment_orientations
-from imu_pose.datasets import default_data_root, describe
-from imu_pose.inspection import summarise
-from imu_pose.presets import PRESETS, joint_tokens, knee_flexion_deg
-from imu_pose.recording import load_recording
+from aepm.windows import MODEL_RATE_HZ
+from imu_pose.datasets import default_data_root
 
-_TRIALS = (
-    ("h36m/S5/walking_1.txt.xz", "Human3.6M S5 walking_1"),
-    ("cmu_expmap/train/walking/walking_4.txt.xz", "CMU 07_01 (exp-map)"),
-    ("cmu_bvh/07_01.bvh.gz", "CMU 07_01 (BVH)"),
-    ("bandai1/dataset-1_walk_normal_001.bvh.gz", "Bandai walk normal 001"),
-)
+DEFAULT_TRIAL = "h36m/S5/walking_1.txt.xz"  # a test-subject walk: the model never trained on it
 CMU_HINT = (
     "the CMU Graphics Lab Motion Capture Database (mocap.cs.cmu.edu) is free for all uses; "
-    "its BVH conversion (cgspeed) gives files this command reads"
+    "its BVH conversion (cgspeed) gives files this command reads: kneestream demo --recording FILE.bvh"
 )
 
 
-def run_demo(data_root: Path | None, out_dir: Path) -> int:
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _kneestream(*args: str, **popen: object) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "service.cli", *args], text=True, **popen)
+
+
+def _lines(stream: IO[str], into: queue.Queue) -> None:
+    for line in stream:
+        into.put(line)
+
+
+def _wait_for_line(path: Path, text: str, process: subprocess.Popen, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while text not in path.read_text():
+        if process.poll() is not None or time.monotonic() > deadline:
+            raise ValueError(f"kneestream serve did not start; see {path}")
+        time.sleep(0.2)
+
+
+def _trial(data_root: Path | None, recording: Path | None) -> tuple[Path, str]:
+    if recording is not None:
+        if not recording.is_file():
+            raise ValueError(f"{recording}: no such recording")
+        return recording, "h36m" if ".txt" in recording.name else "bvh"
     root = data_root or default_data_root()
-    if root is None or not root.is_dir():
-        raise ValueError(f"no shared data folder found; pass --data DIR. For free mocap: {CMU_HINT}")
+    if root is None or not (root / DEFAULT_TRIAL).is_file():
+        raise ValueError(f"no shared data with {DEFAULT_TRIAL}; pass --data DIR, or a recording: {CMU_HINT}")
+    return root / DEFAULT_TRIAL, "h36m"
+
+
+def run_demo(data_root: Path | None, out_dir: Path, recording: Path | None = None, speed: float = 2.0) -> int:
+    path, file_format = _trial(data_root, recording)
     out_dir.mkdir(parents=True, exist_ok=True)
-    curves: dict[str, tuple[np.ndarray, float]] = {}
-    for relative, title in _TRIALS:
-        path = root / relative
-        if not path.is_file():
-            print(f"-- {title}: {relative} not in {root}, skipped")
-            continue
-        known = describe(path)
-        assert known is not None
-        recording = load_recording(path, known.format, known.rig, rate_hz=known.rate_hz)
-        print(f"== {title}")
-        print(summarise(recording).as_text())
-        orientations = segment_orientations(recording.motion, recording.rig)
-        shapes = ", ".join(f"{name} {joint_tokens(orientations, p).shape}" for name, p in PRESETS.items())
-        print(f"model tokens (frames, tokens, 3): {shapes}\n")
-        curves[title] = (knee_flexion_deg(orientations), recording.motion.rate_hz)
-    if not curves:
-        raise ValueError(f"none of the demo recordings is in {root}. For free mocap: {CMU_HINT}")
-    pair = ("CMU 07_01 (exp-map)", "CMU 07_01 (BVH)")
-    if all(p in curves for p in pair):
-        rmse, lag = aligned_rmse(curves[pair[0]][0], curves[pair[1]][0], max_lag=12)
-        print(f"cross-format right-knee flexion, CMU 07_01: RMSE {rmse:.2f} deg at a lag of {lag} frames")
-    figure, axes = plt.subplots(len(curves), 1, figsize=(10, 2.4 * len(curves)), squeeze=False)
-    for axis, (title, (flexion, rate_hz)) in zip(axes[:, 0], curves.items(), strict=True):
-        axis.plot(np.arange(len(flexion)) / rate_hz, flexion, lw=1)
-        axis.set_title(title, fontsize=9)
-        axis.set_ylabel("knee flexion (deg)")
-    axes[-1, 0].set_xlabel("time (s)")
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    log_path = out_dir / "serve.log"
+    with log_path.open("w") as log:
+        serve = _kneestream("serve", "--device", "demo", "--listen", endpoint, stderr=log)
+        listen = _kneestream("listen", "--device", "demo", "--connect", endpoint, "--truth",
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)  # fmt: skip
+        lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=_lines, args=(listen.stdout, lines), daemon=True).start()
+        estimates: list[dict] = []
+        try:
+            _wait_for_line(log_path, '"event": "serving"', serve)
+            time.sleep(1.0)  # the listener finds the daemon
+            print(f"kneestream demo: serving on {endpoint}; replaying {path.name} at {speed:g}x real time")
+            replay = _kneestream("replay", str(path), "--format", file_format, "--device", "demo", "--speed",
+                                 str(speed), "--samples-per-message", "5", "--connect", endpoint,
+                                 stderr=subprocess.DEVNULL)  # fmt: skip
+            shown = time.monotonic()
+            while replay.poll() is None or not lines.empty():
+                try:
+                    estimates.append(json.loads(lines.get(timeout=0.2)))
+                except queue.Empty:
+                    continue
+                if time.monotonic() - shown > 1.0:
+                    shown = time.monotonic()
+                    last = estimates[-1]
+                    rmse = last.get("running_rmse_deg")
+                    print(f"  t {last['t']:6.1f} s  {last['status']:<11}  knee {last['angle_deg']:6.1f} deg"
+                          + (f"  running RMSE {rmse:5.2f} deg" if rmse is not None else ""), flush=True)  # fmt: skip
+            while True:  # the daemon may still be working through its queue: wait until it goes quiet
+                try:
+                    estimates.append(json.loads(lines.get(timeout=3.0)))
+                except queue.Empty:
+                    break
+        finally:
+            for process in (listen, serve):
+                process.send_signal(signal.SIGINT)
+            codes = [process.wait(timeout=10) for process in (listen, serve)]
+    return _report(estimates, out_dir, path.name, codes, log_path)
+
+
+def _report(estimates: list[dict], out_dir: Path, name: str, codes: list[int], log_path: Path) -> int:
+    scored = [e for e in estimates if "truth_deg" in e]
+    if not scored:
+        print(f"kneestream demo: no estimates against the truth arrived (daemon log: {log_path})", file=sys.stderr)
+        return 1
+    t = np.array([e["t"] for e in scored])
+    estimate = np.array([e["angle_deg"] for e in scored])
+    truth = np.array([e["truth_deg"] for e in scored])
+    sigma = np.sqrt([e["var_deg2"] for e in scored])
+    ok = [e for e in estimates if e["status"] in ("ok", "degraded")]
+    span_s = ok[-1]["t"] - ok[0]["t"]
+    rate = (len(ok) - 1) / span_s if span_s > 0 else float("nan")
+    rmse = float(np.sqrt(np.mean((estimate - truth) ** 2)))
+    figure, axis = plt.subplots(figsize=(11, 3.2))
+    axis.fill_between(t, estimate - 2 * sigma, estimate + 2 * sigma, color="tab:blue", alpha=0.2, lw=0, label="±2σ")
+    axis.plot(t, estimate, color="tab:blue", lw=1.0, label="live estimate")
+    axis.plot(t, truth, color="black", lw=1.0, label="truth (mocap)")
+    axis.set_xlabel("sensor time (s)")
+    axis.set_ylabel("right knee flexion (deg)")
+    axis.set_title(f"kneestream demo, {name}: RMSE {rmse:.2f} deg", fontsize=9)
+    axis.legend(loc="upper right", fontsize=7, ncol=3)
     figure.tight_layout()
-    figure_path = out_dir / "knee_flexion.png"
-    figure.savefig(figure_path, dpi=100)
+    figure_path = out_dir / "demo_knee.png"
+    figure.savefig(figure_path, dpi=90)
     plt.close(figure)
-    print(f"figure: {figure_path}")
-    return 0
+    print(f"estimates: {len(ok)} at {rate:.1f} per second of sensor time (model rate {MODEL_RATE_HZ:g})")
+    print(f"RMSE against the truth: {rmse:.2f} deg over {len(scored)} estimates")
+    print(f"figure: {figure_path}; daemon log: {log_path}")
+    return 0 if all(code == 0 for code in codes) else 1

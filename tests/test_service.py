@@ -1,0 +1,91 @@
+"""The daemon end to end over real Zenoh sessions on loopback: a replayed suit in, estimates out,
+the same numbers as offline evaluation, and a clean stop."""
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from aepm.evaluate import estimate_track
+from aepm.weights import default_weights, load_model
+from aepm.windows import MODEL_RATE_HZ, track_from_imu
+from imu_pose.datasets import describe
+from imu_pose.noise import NOISE_PROFILES
+from imu_pose.presets import PRESETS
+from imu_pose.recording import load_recording
+from imu_pose.synthetic import synthesize
+from service.daemon import Daemon
+from service.listen import Listener
+from service.messages import KneeEstimate
+from service.replay import publish, replay_messages
+from service.settings import load_settings
+from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def replayed(data_root):
+    """One replay of a CMU walk through a running daemon, as a listener saw it."""
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    model = load_model(default_weights("full"))
+    daemon = Daemon(load_settings(device="e2e", sensors="full", listen=[endpoint]), model)
+    listener_session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
+    lines: list[str] = []
+    listener = Listener(listener_session, "e2e", truth=True, on_line=lines.append)
+    replay_session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
+    file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
+    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+    time.sleep(1.0)  # the peers find each other
+    messages = replay_messages("e2e", suit, recording, 5)
+    publish(replay_session, messages, speed=0.0, stop=threading.Event())
+    n_imu = sum("/imu/" in m.key for m in messages)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and sum(daemon.counters[k] for k in daemon.counters if k != "published") < n_imu:
+        time.sleep(0.2)
+    time.sleep(0.5)
+    status = daemon.status()
+    listener.close()
+    for session in (listener_session, replay_session):
+        session.close()
+    started = time.monotonic()
+    daemon.close()
+    assert status["counters"]["accepted"] == n_imu  # none lost, none rejected
+    yield {"lines": lines, "listener": listener, "status": status, "suit": suit, "file": file, "model": model,
+           "close_s": time.monotonic() - started}  # fmt: skip
+
+
+def test_estimates_follow_the_schema_and_the_model_rate(replayed):
+    estimates = [KneeEstimate.model_validate_json(line) for line in replayed["lines"]]
+    statuses = [e.status for e in estimates]
+    assert statuses[0] == "calibrating" and statuses[-1] == "ok"
+    ok = [e for e in estimates if e.status == "ok"]
+    steps = np.diff([e.t for e in ok])
+    np.testing.assert_allclose(steps, 1 / MODEL_RATE_HZ, atol=1e-6)  # every frame, none twice
+    stream_end_s = min(s.t_s[-1] for s in replayed["suit"].streams.values())
+    assert ok[-1].t > stream_end_s - 2 / MODEL_RATE_HZ
+    assert replayed["status"]["counters"]["accepted"] > 0 and replayed["close_s"] < 2.0
+
+
+def test_live_numbers_equal_offline_and_track_the_truth(replayed):
+    offline = estimate_track(
+        replayed["model"], track_from_imu(replayed["file"], "full", NOISE_PROFILES["mems"], 0), "full"
+    )
+    first_s = replayed["suit"].motion_start_s + 24 / MODEL_RATE_HZ
+    live = {round(e.t * MODEL_RATE_HZ): e for e in map(KneeEstimate.model_validate_json, replayed["lines"])}
+    differences = [
+        live[index].aepm.mean_deg - mean
+        for k, mean in enumerate(offline.mean_deg)
+        if (index := round(first_s * MODEL_RATE_HZ) + k) in live
+    ]
+    assert len(differences) >= len(offline.mean_deg) - 2
+    assert np.abs(differences).max() < 1e-4
+    truth_spread = np.std(offline.truth_deg)
+    assert replayed["listener"].scored > 50 and replayed["listener"].rmse_deg < 0.6 * truth_spread
