@@ -38,6 +38,12 @@ def _wait(stop: threading.Event, seconds: float | None = None) -> None:
         waited += 0.1
 
 
+def _client_session(args: argparse.Namespace) -> zenoh.Session:
+    """A replay's or listener's session: a peer on an ephemeral loopback port, or a router's client."""
+    listen = [EPHEMERAL_LOOPBACK] if args.mode == "peer" else []
+    return open_session(args.mode, listen, args.connect or [DEFAULT_LISTEN])
+
+
 def run_serve(args: argparse.Namespace) -> int:
     settings = load_settings(
         args.config, device=args.device, sensors=args.sensors, weights=args.weights, mode=args.mode,
@@ -59,7 +65,7 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.speed < 0:
         raise ValueError(f"--speed must be 0 (as fast as possible) or positive, not {args.speed}")
     stop = _stop_on_signals()
-    session = open_session("peer", [EPHEMERAL_LOOPBACK], args.connect or [DEFAULT_LISTEN])
+    session = _client_session(args)
     try:
         if not args.no_wait and not _daemon_alive(session, args.device, stop):
             raise ValueError(
@@ -91,7 +97,7 @@ def _daemon_alive(session: zenoh.Session, device: str, stop: threading.Event, ti
 
 def run_listen(args: argparse.Namespace) -> int:
     stop = _stop_on_signals()
-    session = open_session("peer", [EPHEMERAL_LOOPBACK], args.connect or [DEFAULT_LISTEN])
+    session = _client_session(args)
     listener = Listener(session, args.device, args.truth, lambda line: print(line, flush=True))
     try:
         _wait(stop, args.duration)
@@ -126,12 +132,14 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     replay.add_argument("--samples-per-message", type=int, default=1)
     replay.add_argument("--loop", action="store_true")
     replay.add_argument("--connect", action="append")
+    replay.add_argument("--mode", choices=("peer", "client"), default="peer")
     replay.add_argument("--no-wait", action="store_true", help="send without waiting for the daemon")
     replay.set_defaults(run=run_replay)
 
     listen = commands.add_parser("listen", help="print a device's estimates as JSON lines")
     listen.add_argument("--device", default="demo")
     listen.add_argument("--connect", action="append")
+    listen.add_argument("--mode", choices=("peer", "client"), default="peer")
     listen.add_argument("--truth", action="store_true", help="also the running RMSE against the truth key")
     listen.add_argument("--duration", type=float, help="stop after this many seconds")
     listen.set_defaults(run=run_listen)

@@ -1,7 +1,10 @@
 """The daemon end to end over real Zenoh sessions on loopback: a replayed suit in, estimates out,
 the same numbers as offline evaluation, and a clean stop."""
 
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 
@@ -89,3 +92,26 @@ def test_live_numbers_equal_offline_and_track_the_truth(replayed):
     assert np.abs(differences).max() < 1e-4
     truth_spread = np.std(offline.truth_deg)
     assert replayed["listener"].scored > 50 and replayed["listener"].rmse_deg < 0.6 * truth_spread
+
+
+def test_serve_refuses_bad_configuration_in_one_line(tmp_path):
+    config = tmp_path / "serve.toml"
+    config.write_text("imu_rate_hz = -1\n")
+    result = subprocess.run([sys.executable, "-m", "service.cli", "serve", "--config", str(config)],
+                            capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0 and "imu_rate_hz" in result.stderr
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_serve_stops_cleanly_on_a_signal(signum):
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    serve = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--device", "stop", "--listen", endpoint],
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+    line = serve.stderr.readline()  # the daemon logs "serving" once it is subscribed
+    assert '"event": "serving"' in line
+    started = time.monotonic()
+    serve.send_signal(signum)
+    assert serve.wait(timeout=10) == 0
+    assert time.monotonic() - started < 2.0
+    assert '"event": "stopped"' in serve.stderr.read()
