@@ -4,7 +4,8 @@ Zenoh delivers messages on its own threads; the callbacks only queue them with t
 receipt, and one worker thread validates and processes them in arrival order (the filters and the
 model keep state). Every rejected message is counted by reason and logged, and never reaches the
 output. The protocol's clock starts at the first accepted sample; a calibration refused (someone
-moved) is counted and restarts the protocol at the next message.
+moved) is counted and restarts the protocol at the next message, as a query on
+``kneestream/<device>/calibrate`` does.
 """
 
 import json
@@ -43,6 +44,7 @@ class Daemon:
         self._publisher = self.session.declare_publisher(f"{self.prefix}/knee/estimate")
         self._subscriber = self.session.declare_subscriber(f"{self.prefix}/imu/*", self._on_sample)
         self._queryable = self.session.declare_queryable(f"{self.prefix}/status", self._on_status)
+        self._calibrate = self.session.declare_queryable(f"{self.prefix}/calibrate", self._on_calibrate)
         self._token = self.session.liveliness().declare_token(f"{self.prefix}/alive")
         self._worker.start()
         started = {"event": "serving", "device": settings.device, "sensors": settings.sensors,
@@ -55,6 +57,11 @@ class Daemon:
 
     def _on_status(self, query: zenoh.Query) -> None:
         query.reply(f"{self.prefix}/status", json.dumps(self.status()))
+
+    def _on_calibrate(self, query: zenoh.Query) -> None:
+        """A new calibration from the next still T-pose: the protocol restarts at the next message."""
+        self._queue.put(("", b"", -1.0))  # in order with the samples before it
+        query.reply(f"{self.prefix}/calibrate", json.dumps({"v": 1, "calibration": "restarting"}))
 
     def status(self) -> dict:
         calibrated = self.pipeline is not None and self.pipeline.front.calibration is not None
@@ -72,6 +79,10 @@ class Daemon:
     def _work(self) -> None:
         while (item := self._queue.get()) is not None:
             segment, payload, received_s = item
+            if received_s < 0:  # a calibration query
+                self.pipeline = None
+                self.counters["calibrations_requested"] += 1
+                continue
             try:
                 batch = parse_imu_batch(payload)
             except ValueError as error:
@@ -112,7 +123,7 @@ class Daemon:
         """Finish the queued messages, then undeclare everything and close the session."""
         self._queue.put(None)
         self._worker.join(timeout=5.0)
-        for entity in (self._token, self._queryable, self._subscriber, self._publisher):
+        for entity in (self._token, self._calibrate, self._queryable, self._subscriber, self._publisher):
             entity.undeclare()
         self.session.close()
         log.info(json.dumps({"event": "stopped", "counters": dict(self.counters)}))

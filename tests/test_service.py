@@ -55,12 +55,18 @@ def replayed(data_root):
         time.sleep(0.2)
     time.sleep(0.5)
     status = daemon.status()
+    replies = list(replay_session.get("kneestream/e2e/calibrate"))
+    calibrate_reply = replies[0].ok.payload.to_bytes().decode() if replies and replies[0].ok else ""
+    time.sleep(0.5)
+    status_after = daemon.status()
     listener.close()
     for session in (listener_session, replay_session):
         session.close()
     started = time.monotonic()
     daemon.close()
     assert status["counters"]["accepted"] == n_imu  # none lost, none rejected
+    assert "restarting" in calibrate_reply and status_after["state"] == "no_input"
+    assert status_after["counters"]["calibrations_requested"] == 1
     yield {"lines": lines, "listener": listener, "status": status, "suit": suit, "file": file, "model": model,
            "close_s": time.monotonic() - started}  # fmt: skip
 
