@@ -130,7 +130,7 @@ def test_canonical_preset_tracks(data_root):
     file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
     for preset, tokens in (("full", 13), ("sparse8", 9), ("legs4", 5)):
         track = track_from_file(file, preset)
-        assert track.tokens.shape == (int(316 / 120 * 50) + 1, tokens, 3)
+        assert track.tokens.shape == (int((316 - 8) / 120 * 50) + 1, tokens, 3)  # 317 frames less the lead-in
         flexion = flexion_from_knee_token(track.tokens[:, tokens - 1].astype(float), preset)
         np.testing.assert_allclose(flexion, track.knee_flexion_deg, atol=1e-3)
 
