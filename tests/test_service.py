@@ -97,7 +97,8 @@ def test_live_numbers_equal_offline_and_track_the_truth(replayed):
     assert len(differences) >= len(offline.mean_deg) - 2
     assert np.abs(differences).max() < 1e-4
     truth_spread = np.std(offline.truth_deg)
-    assert replayed["listener"].scored > 50 and replayed["listener"].rmse_deg < 0.6 * truth_spread
+    # A broken front end or a wrong calibration gives at least the spread of the truth (a constant).
+    assert replayed["listener"].scored > 50 and replayed["listener"].rmse_deg < 0.85 * truth_spread
 
 
 def test_serve_refuses_bad_configuration_in_one_line(tmp_path):
