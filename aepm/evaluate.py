@@ -27,7 +27,7 @@ class TrackEstimate:
     mean_deg: np.ndarray  # (F',)
     std_deg: np.ndarray  # (F',)
     truth_euler_deg: np.ndarray  # (F', 3)
-    mean_euler_deg: np.ndarray  # (F', 3)
+    mean_euler_deg: np.ndarray | None  # (F', 3); None for an estimator of flexion alone
 
 
 @dataclass(frozen=True)
@@ -35,10 +35,11 @@ class Scores:
     n_frames: int
     mean_rmse_deg: float
     best_rmse_deg: float
-    euler3_rmse_deg: float
+    euler3_rmse_deg: float | None
     coverage_1sigma: float
     coverage_2sigma: float
     nll: float
+    mean_z2: float  # 1 for an honest Gaussian variance
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -74,19 +75,21 @@ def score(estimate: TrackEstimate) -> Scores:
     best = np.min(np.abs(estimate.samples_deg - estimate.truth_deg), axis=0)
     z = np.abs(error) / estimate.std_deg
     nll = 0.5 * np.log(2 * np.pi * estimate.std_deg**2) + 0.5 * z**2
+    euler = estimate.mean_euler_deg
     return Scores(
         n_frames=len(error),
         mean_rmse_deg=float(np.sqrt(np.mean(error**2))),
         best_rmse_deg=float(np.sqrt(np.mean(best**2))),
-        euler3_rmse_deg=float(np.sqrt(np.mean((estimate.mean_euler_deg - estimate.truth_euler_deg) ** 2))),
+        euler3_rmse_deg=None if euler is None else float(np.sqrt(np.mean((euler - estimate.truth_euler_deg) ** 2))),
         coverage_1sigma=float(np.mean(z <= 1.0)),
         coverage_2sigma=float(np.mean(z <= 2.0)),
         nll=float(np.mean(nll)),
+        mean_z2=float(np.mean(z**2)),
     )
 
 
 def average(scores: list[dict]) -> dict:
     """Unweighted average of score dicts (frames are summed)."""
     keys = [k for k in scores[0] if k != "n_frames"]
-    averaged = {k: float(np.mean([s[k] for s in scores])) for k in keys}
+    averaged = {k: None if scores[0][k] is None else float(np.mean([s[k] for s in scores])) for k in keys}
     return {"n_frames": int(sum(s["n_frames"] for s in scores)), **averaged}

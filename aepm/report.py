@@ -37,8 +37,8 @@ def markdown_table(report: dict) -> str:
         f"Estimator `{report['estimator']}`, sensors `{report['sensors']}`, input `{report['input']}`, "
         f"last-frame protocol. RMSE in degrees of right-knee flexion; euler3 over the three Grood-Suntay angles.",
         "",
-        "| category | frames | mean RMSE | paper mean RMSE | best RMSE | euler3 RMSE | ±1σ | ±2σ | NLL |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| category | frames | mean RMSE | paper mean RMSE | best RMSE | euler3 RMSE | ±1σ | ±2σ | NLL | z² |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     ours_vs_paper = []
     for name, s in report["categories"].items():
@@ -47,13 +47,14 @@ def markdown_table(report: dict) -> str:
             ours_vs_paper.append((s["mean_rmse_deg"], paper))
         lines.append(
             f"| {name} | {s['n_frames']} | {s['mean_rmse_deg']:.2f} | {'' if paper is None else f'{paper:.2f}'} "
-            f"| {s['best_rmse_deg']:.2f} | {s['euler3_rmse_deg']:.2f} | {s['coverage_1sigma']:.2f} "
-            f"| {s['coverage_2sigma']:.2f} | {s['nll']:.2f} |"
+            f"| {s['best_rmse_deg']:.2f} | {_number(s['euler3_rmse_deg'])} | {s['coverage_1sigma']:.2f} "
+            f"| {s['coverage_2sigma']:.2f} | {s['nll']:.2f} | {s['mean_z2']:.2f} |"
         )
     o = report["overall"]
     lines.append(
         f"| **overall** | {o['n_frames']} | **{o['mean_rmse_deg']:.2f}** | | {o['best_rmse_deg']:.2f} "
-        f"| {o['euler3_rmse_deg']:.2f} | {o['coverage_1sigma']:.2f} | {o['coverage_2sigma']:.2f} | {o['nll']:.2f} |"
+        f"| {_number(o['euler3_rmse_deg'])} | {o['coverage_1sigma']:.2f} | {o['coverage_2sigma']:.2f} "
+        f"| {o['nll']:.2f} | {o['mean_z2']:.2f} |"
     )
     if ours_vs_paper:
         ours, paper = np.mean([p[0] for p in ours_vs_paper]), np.mean([p[1] for p in ours_vs_paper])
@@ -64,6 +65,10 @@ def markdown_table(report: dict) -> str:
             f"ours lower in {better} of {len(ours_vs_paper)}.",
         ]
     return "\n".join(lines) + "\n"
+
+
+def _number(value: float | None) -> str:
+    return "–" if value is None else f"{value:.2f}"
 
 
 def plot_track(estimate: TrackEstimate, rate_hz: float, title: str, path: Path) -> None:

@@ -1,7 +1,9 @@
 """Train, validation and test files per dataset, as laid down in ``splits.toml``.
 
-A file is in exactly one split: test wins over validation, validation over train, and the
-exclusions (leaks of test subjects) remove a file from train and validation alike.
+A file is in exactly one of train, validation and test: test wins over validation, validation
+over train, and the exclusions (leaks of test subjects) remove a file from train and validation
+alike. The ``calibration`` split is subjects held out of training when asked (``hold_out``), for
+recalibrating variances on people the model never saw; it may overlap validation, never test.
 """
 
 import tomllib
@@ -11,15 +13,18 @@ from pathlib import Path
 
 from imu_pose.datasets import DATASETS, DatasetFile, discover
 
-SPLITS = ("train", "validation", "test")
+SPLITS = ("train", "validation", "test", "calibration")
 
 
 def _rules() -> dict:
     return tomllib.loads(resources.files("aepm").joinpath("splits.toml").read_text())
 
 
-def split_files(root: str | Path, split: str, datasets: tuple[str, ...] = DATASETS) -> list[DatasetFile]:
-    """The files of ``split`` in ``datasets`` under the data root (missing folders give none)."""
+def split_files(
+    root: str | Path, split: str, datasets: tuple[str, ...] = DATASETS, *, hold_out: bool = False
+) -> list[DatasetFile]:
+    """The files of ``split`` in ``datasets`` under the data root (missing folders give none);
+    ``hold_out``: the calibration split's files leave train."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
     rules = _rules()
@@ -29,7 +34,11 @@ def split_files(root: str | Path, split: str, datasets: tuple[str, ...] = DATASE
         folder = Path(root) / dataset
         for file in discover(root, dataset):
             relative = file.path.relative_to(folder).as_posix()
-            if _split_of(relative, rule) == split:
+            held_out = any(fnmatch(relative, pattern) for pattern in rule.get("calibration", []))
+            if split == "calibration":
+                if held_out and _split_of(relative, rule) != "test":
+                    chosen.append(file)
+            elif _split_of(relative, rule) == split and not (hold_out and held_out and split == "train"):
                 chosen.append(file)
     return chosen
 

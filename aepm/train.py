@@ -62,6 +62,7 @@ class TrainSettings:
     validation_windows: int = 8192
     perturb_inputs: bool = False  # IMU-like errors on the inputs (aepm/perturbation.py); the targets stay clean
     mirror_probability: float = 0.0  # share of windows mirrored left for right (aepm/mirror.py)
+    hold_out_calibration: bool = False  # leave the calibration split's subjects out of training
     datasets: tuple[str, ...] = field(default_factory=tuple)  # default: PRESET_DATASETS
 
     def model_config(self) -> AEPMConfig:
@@ -73,7 +74,7 @@ class TrainSettings:
 
 def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
     datasets = settings.datasets or PRESET_DATASETS.get(settings.preset, ALL_DATASETS)
-    files = split_files(settings.data_root, split, tuple(datasets))
+    files = split_files(settings.data_root, split, tuple(datasets), hold_out=settings.hold_out_calibration)
     if not files:
         raise ValueError(f"no {split} files for {settings.preset} under {settings.data_root}")
     return [track_from_file(f, settings.preset) for f in files]

@@ -31,6 +31,10 @@ class TokenTrack:
     category: str
     tokens: np.ndarray  # (F, T, 3) float32, knee unmasked
     knee_flexion_deg: np.ndarray  # (F,)
+    # (F + 1, 4) xyzw: the right thigh's canonical orientation from one frame before the first (the
+    # thigh-only estimator's input; its rate at the first frame needs the frame before). None for
+    # the paper preset, whose exp-map tokens do not come from segment orientations.
+    thigh_quats: np.ndarray | None = None
 
 
 def knee_index(preset: str) -> int:
@@ -86,6 +90,9 @@ def track_from_file(
         orientations = segment_orientations(resample(motion, MODEL_RATE_HZ), recording.rig)
         tokens = joint_tokens(orientations, PRESETS[preset])
         flexion = knee_flexion_deg(orientations)
+        thigh = orientations.rotation("r_thigh").as_quat()
+        # Mocap has no frame before its first: repeating it makes the first thigh rate zero.
+        return TokenTrack(motion.source, category, tokens.astype(np.float32), flexion, np.vstack([thigh[:1], thigh]))
     return TokenTrack(motion.source, category, tokens.astype(np.float32), flexion)
 
 
@@ -116,7 +123,8 @@ def track_from_imu(
     tokens = joint_tokens(orientations, PRESETS[preset])[1:]
     # The knee token is the truth the evaluation scores against: the mocap's knee, not the IMU thigh's.
     tokens[:, PRESETS[preset].knee_index] = (truth.rotation("r_thigh").inv() * truth.rotation("r_shank")).as_rotvec()
-    return TokenTrack(recording.motion.source, category, tokens.astype(np.float32), knee_flexion_deg(truth))
+    thigh = orientations.rotation("r_thigh").as_quat()  # (F + 1, 4): the frame before the first included
+    return TokenTrack(recording.motion.source, category, tokens.astype(np.float32), knee_flexion_deg(truth), thigh)
 
 
 class WindowSampler:

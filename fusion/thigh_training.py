@@ -44,11 +44,13 @@ class ThighTrainSettings:
     data_root: str = "../shared/data"
     run_dir: str = "runs/thigh"
     seed: int = 0
-    steps: int = 6000
+    steps: int = 3000
+    validate_every: int = 250
     batch_size: int = 512
     lr: float = 2e-3
     angle_offset_deg: float = 2.0
     datasets: tuple[str, ...] = ALL_DATASETS
+    hold_out_calibration: bool = False  # leave the calibration split's subjects out of training
 
 
 def _windows(tracks: list[ThighTrack], n_frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +74,8 @@ def train_thigh(settings: ThighTrainSettings) -> dict:
     rng = np.random.default_rng(settings.seed)
     config = ThighConfig()
     started = time.perf_counter()
-    train = [thigh_track(f) for f in split_files(settings.data_root, "train", settings.datasets)]
+    train_files = split_files(settings.data_root, "train", settings.datasets, hold_out=settings.hold_out_calibration)
+    train = [thigh_track(f) for f in train_files]
     validation = [thigh_track(f) for f in split_files(settings.data_root, "validation", settings.datasets)]
     windows, knees = _windows(train, config.n_frames)
     val_windows, val_knees = (torch.from_numpy(a) for a in _windows(validation, config.n_frames))
@@ -100,7 +103,7 @@ def train_thigh(settings: ThighTrainSettings) -> dict:
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        if (step + 1) % 500 == 0 or step + 1 == settings.steps:
+        if (step + 1) % settings.validate_every == 0 or step + 1 == settings.steps:
             with torch.no_grad():
                 val_mean, _ = model(val_windows)
             rmse = float(torch.sqrt(torch.mean((val_mean - val_knees) ** 2)))

@@ -19,6 +19,10 @@ from imu_pose.canonical import SegmentOrientations
 from imu_pose.orientation import OrientationFilter, OrientationSettings
 from imu_pose.synthetic import SensorStream
 
+# A longer silence than this between a sensor's samples makes its filter restart (its orientation
+# is stale) and its segment count as absent until it has samples on both sides of a frame again.
+GAP_S = 0.1
+
 
 @dataclass(frozen=True)
 class FrontEndResult:
@@ -36,6 +40,7 @@ class _SensorTrack:
         self.pending: list[tuple[np.ndarray, ...]] = []  # samples until the still pose ends
         self.times: list[np.ndarray] = []
         self.wxyz: list[np.ndarray] = []
+        self.resumed_s = -np.inf  # the first sample after the latest gap
 
     @property
     def settled(self) -> bool:
@@ -46,6 +51,9 @@ class _SensorTrack:
         return float(self.times[-1][-1]) if self.times else -np.inf
 
     def run(self, t_s: np.ndarray, gyr: np.ndarray, acc: np.ndarray, mag: np.ndarray | None) -> None:
+        if self.times and t_s[0] - self.last_t_s > GAP_S:
+            self.filter.restart()
+            self.resumed_s = float(t_s[0])
         self.times.append(t_s)
         self.wxyz.append(self.filter.update_batch(gyr, acc, mag if self.use_mag else None))
 
@@ -141,6 +149,11 @@ class StreamingFrontEnd:
         frames = {s: track.on_grid(frame_times_s) for s, track in self.sensors.items()}
         frame_rate_hz = 1.0 / float(np.median(np.diff(frame_times_s))) if len(frame_times_s) > 1 else 0.0
         return self.calibration.segment_orientations(frames, frame_rate_hz)
+
+    def present(self, t_s: float) -> dict[str, bool]:
+        """Per segment: whether its sensor has samples from before ``t_s`` since its latest gap and up
+        to ``t_s`` or after, so that its orientation at ``t_s`` is measured, not stale."""
+        return {s: track.resumed_s <= t_s <= track.last_t_s for s, track in self.sensors.items()}
 
     def forget_before(self, t_s: float) -> None:
         """Bound a live stream's memory: frames before ``t_s`` will not be asked for again."""

@@ -10,12 +10,20 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from aepm.attention import knee_attention, write_attention
 from aepm.evaluate import estimate_track, score
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
 from aepm.train import TrainSettings, train
 from aepm.weights import default_weights, load_model, sha256
 from aepm.windows import MODEL_RATE_HZ, TokenTrack, track_from_file, track_from_imu
+from fusion.figure import plot_fusion
+from fusion.kalman import FusionSettings
+from fusion.offline import estimator_track, thigh_series
+from fusion.thigh_training import load_thigh
+from fusion.variance import SourceCalibrations, load_calibrations
+from fusion.weights import default_calibrations, default_thigh_weights
 from imu_pose.broad import benchmark
 from imu_pose.broad import table as orientation_table
 from imu_pose.datasets import default_data_root, describe
@@ -26,6 +34,7 @@ from imu_pose.orientation import OrientationSettings
 from imu_pose.recording import FORMATS, load_recording
 from service.commands import add_commands
 from service.demo import run_demo
+from service.fusion_commands import add_fusion_commands
 
 _TRAIN_DEFAULTS = TrainSettings()
 
@@ -62,7 +71,7 @@ def _train(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, lr=args.lr, max_epochs=args.epochs, windows_per_epoch=args.windows_per_epoch,
         stage_two_epoch=args.stage_two_epoch, patience=args.patience, threads=args.threads,
         max_minutes=args.max_minutes, perturb_inputs=args.sensors != "paper" if args.perturb is None else args.perturb,
-        mirror_probability=args.mirror,
+        mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -94,25 +103,52 @@ def _track(path: Path, args: argparse.Namespace) -> TokenTrack:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    if args.estimator != "aepm" and args.sensors == "paper":
+        raise ValueError(f"--estimator {args.estimator} needs a sensor preset (full, sparse8 or legs4), not paper")
     weights = args.weights or default_weights(args.sensors)
     model = load_model(weights)
-    results, figures = {}, args.figures or args.report.with_suffix("")
+    calibration_path = args.calibration or (None if args.sensors == "paper" else default_calibrations(args.sensors))
+    if args.calibration is not None and not args.calibration.is_file():
+        raise ValueError(f"{args.calibration}: no such variance calibration file")
+    if args.variance == "raw" or calibration_path is None or not calibration_path.is_file():
+        if args.variance == "calibrated" and calibration_path is not None:
+            print(f"kneestream: no variance calibration for {args.sensors}: the sources' own variances",
+                  file=sys.stderr)  # fmt: skip
+        calibration_path, calibrations = None, SourceCalibrations()
+    else:
+        calibrations = load_calibrations(calibration_path)
+    thigh_path = args.thigh_weights or default_thigh_weights()
+    thigh = load_thigh(thigh_path) if args.estimator != "aepm" or calibration_path else None
+    results, figures, nis = {}, args.figures or args.report.with_suffix(""), []
     figures.mkdir(parents=True, exist_ok=True)
     for path in _expand(args.data, args.format):
         track = _track(path, args)
-        estimate = estimate_track(model, track, args.sensors)
+        aepm = estimate_track(model, track, args.sensors)
+        thigh_raw = thigh_series(thigh, track, model.config.n_frames) if thigh else None
+        estimate, fused = estimator_track(args.estimator, aepm, thigh_raw, FusionSettings(), calibrations)
         scores = score(estimate).as_dict()
+        if fused is not None:
+            scores["mean_nis"] = fused.counters.mean_nis
+            nis.append(fused.counters.mean_nis)
         results[str(path)] = (track.category, scores)
-        plot_track(estimate, MODEL_RATE_HZ, f"{path.name}: mean RMSE {scores['mean_rmse_deg']:.2f} deg",
-                   figures / figure_name(str(path)))  # fmt: skip
+        title = f"{path.name}: {args.estimator} mean RMSE {scores['mean_rmse_deg']:.2f} deg"
+        if fused is None:
+            plot_track(estimate, MODEL_RATE_HZ, title, figures / figure_name(str(path)))
+        else:
+            plot_fusion(estimate.truth_deg, fused, MODEL_RATE_HZ, title, figures / figure_name(str(path)))
         print(
             f"{path}: mean RMSE {scores['mean_rmse_deg']:.2f} deg, best {scores['best_rmse_deg']:.2f}",
             file=sys.stderr,
         )
     report = build_report(
-        results, estimator="aepm", sensors=args.sensors, input=args.input,
+        results, estimator=args.estimator, sensors=args.sensors, input=args.input,
         weights={"path": str(weights), "sha256": sha256(weights)},
     )  # fmt: skip
+    if thigh:
+        report["thigh_weights"] = {"path": str(thigh_path), "sha256": sha256(thigh_path)}
+    report["variance"] = {"calibration": None if calibration_path is None else str(calibration_path)}
+    if nis:
+        report["mean_nis"] = float(np.mean(nis))
     write_report(report, args.report)
     print(markdown_table(report))
     return 0
@@ -167,6 +203,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--perturb", action=argparse.BooleanOptionalAction, default=None,
         help="IMU-like input errors (default: on for the sensor presets, off for paper)",
     )  # fmt: skip
+    fit.add_argument(
+        "--hold-out-calibration", action="store_true",
+        help="leave the calibration split's subjects (Human3.6M S11, CMU 16) out of training",
+    )  # fmt: skip
     fit.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")
@@ -178,7 +218,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evaluate.add_argument("--noise", default="mems", choices=tuple(NOISE_PROFILES), help="IMU noise (--input imu)")
     evaluate.add_argument("--seed", type=int, default=0, help="sensor mounting and noise seed (--input imu)")
-    evaluate.add_argument("--estimator", default="aepm", choices=("aepm",))
+    evaluate.add_argument("--estimator", default="aepm", choices=("aepm", "thigh", "fused"))
+    evaluate.add_argument("--thigh-weights", type=Path, help="default: the shipped thigh-only estimator")
+    evaluate.add_argument(
+        "--variance", default="calibrated", choices=("calibrated", "raw"),
+        help="the published, recalibrated variances, or each source's own",
+    )  # fmt: skip
+    evaluate.add_argument("--calibration", type=Path, help="default: fusion/weights/variance-<sensors>.json")
     evaluate.add_argument("--sensors", default="paper", choices=("paper", "full", "sparse8", "legs4"))
     evaluate.add_argument("--weights", type=Path, help="default: the shipped model of the preset")
     evaluate.add_argument("--report", type=Path, required=True, help="OUT.json (a .md table goes beside it)")
@@ -206,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=Path("demo-output"), help="where the figure and log go")
     demo.set_defaults(run=lambda a: run_demo(a.data, a.out, a.recording, a.speed))
     add_commands(commands, FORMATS)
+    add_fusion_commands(commands)
     return parser
 
 

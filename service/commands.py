@@ -1,6 +1,7 @@
 """The service's commands: ``serve`` (the daemon), ``replay`` (a synthetic suit) and ``listen``."""
 
 import argparse
+import json
 import logging
 import signal
 import sys
@@ -12,6 +13,8 @@ import zenoh
 
 from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
+from fusion.variance import load_calibrations
+from fusion.weights import default_calibrations, default_thigh_weights
 from imu_pose.datasets import describe
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
@@ -50,10 +53,18 @@ def run_serve(args: argparse.Namespace) -> int:
         listen=args.listen, connect=args.connect,
     )  # fmt: skip
     model = load_model(settings.weights or default_weights(settings.sensors))
-    thigh = load_thigh(settings.thigh_weights) if settings.thigh_weights else None
+    thigh = load_thigh(settings.thigh_weights or default_thigh_weights()) if settings.thigh else None
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    calibration_path = settings.variance_calibration or default_calibrations(settings.sensors)
+    if settings.variance_calibration is None and not calibration_path.is_file():
+        logging.getLogger("kneestream.serve").warning(json.dumps(
+            {"event": "no_variance_calibration", "sensors": settings.sensors, "variances": "each source's own"}
+        ))  # fmt: skip
+        calibrations = None
+    else:
+        calibrations = load_calibrations(calibration_path)
     stop = _stop_on_signals()
-    daemon = Daemon(settings, model, thigh)
+    daemon = Daemon(settings, model, thigh, calibrations)
     try:
         _wait(stop)
     finally:

@@ -20,6 +20,7 @@ import zenoh
 from aepm.model import AEPM
 from aepm.serving import WindowEstimator
 from fusion.thigh import ThighRegressor
+from fusion.variance import SourceCalibrations
 from imu_pose.calibration import CalibrationError
 from service.messages import KneeEstimate, parse_imu_batch
 from service.pipeline import DevicePipeline, PipelineSettings
@@ -31,8 +32,14 @@ CALIBRATING_EVERY_S = 0.1  # sensor time between "calibrating" messages
 
 
 class Daemon:
-    def __init__(self, settings: ServeSettings, model: AEPM, thigh: ThighRegressor | None = None) -> None:
-        self.settings, self.model, self.thigh = settings, model, thigh
+    def __init__(
+        self,
+        settings: ServeSettings,
+        model: AEPM,
+        thigh: ThighRegressor | None = None,
+        calibrations: SourceCalibrations | None = None,
+    ) -> None:
+        self.settings, self.model, self.thigh, self.calibrations = settings, model, thigh, calibrations
         self.estimator = WindowEstimator(model)  # built once: a new calibration reuses it
         self.prefix = f"kneestream/{settings.device}"
         self.counters: Counter[str] = Counter()
@@ -70,6 +77,7 @@ class Daemon:
             "state": "estimating" if calibrated else ("calibrating" if self.pipeline else "no_input"),
             "counters": dict(self.counters), "queued": self._queue.qsize(),
             "model": self.model.config.as_dict(), "thigh": self.thigh is not None,
+            "variance_calibrated": self.calibrations is not None,
         }  # fmt: skip
 
     def _reject(self, reason: str, detail: str) -> None:
@@ -94,7 +102,7 @@ class Daemon:
                 # every sensor's first sample then falls on the same instant).
                 start_s = round(batch.t[0] * config.imu_rate_hz) / config.imu_rate_hz
                 start = PipelineSettings(config.sensors, config.imu_rate_hz, start_s, config.use_mag)
-                self.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator)
+                self.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator, self.calibrations)
             try:
                 estimates = self.pipeline.push(segment, batch)
             except ValueError as error:

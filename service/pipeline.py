@@ -1,10 +1,16 @@
 """One device's estimation pipeline, message by message: IMU batches in, knee estimates out.
 
 IMU batches -> ``StreamingFrontEnd`` (filters, calibration on the protocol) -> joint tokens per
-model frame -> the last 25 frames -> AEPM's serving path -> (thigh-only estimator) -> Kalman
-fusion. Model frames lie on the 50 Hz grid counted from the protocol's start; a frame is made once
-every sensor's samples have passed it, so the numbers do not depend on how samples are batched or
-interleaved, and equal those of offline evaluation (``kneestream evaluate --input imu``).
+model frame -> the last 25 frames -> AEPM's serving path, and the right thigh's last 25 frames ->
+the thigh-only estimator -> the calibrated Kalman fusion. Model frames lie on the 50 Hz grid
+counted from the protocol's start; a frame is made once every sensor's samples have passed it, so
+the numbers do not depend on how samples are batched or interleaved, and equal those of offline
+evaluation (``kneestream evaluate --input imu``).
+
+A sensor that falls ``sensor_timeout_s`` behind the newest is silent: frames go on without it.
+AEPM needs every sensor of its preset at both a frame and the frame before (for the rates), and
+then 25 such frames in a row; the thigh estimator needs the right thigh alike. A source that
+cannot run gives no estimate, and the fusion says ``degraded`` or ``no_input``.
 """
 
 import math
@@ -18,8 +24,11 @@ from aepm.evaluate import MIN_STD_DEG
 from aepm.model import AEPM
 from aepm.serving import WindowEstimator
 from aepm.windows import MODEL_RATE_HZ, flexion_from_knee_token
-from fusion.kalman import FusionSettings, KneeFusion
+from fusion.calibrated import CalibratedFusion
+from fusion.calibrated import SourceEstimate as RawEstimate
+from fusion.kalman import FusionSettings
 from fusion.thigh import ThighRegressor, thigh_features
+from fusion.variance import SourceCalibrations
 from imu_pose.canonical import SegmentOrientations
 from imu_pose.front_end import StreamingFrontEnd
 from imu_pose.presets import PRESETS, joint_tokens
@@ -32,6 +41,7 @@ class PipelineSettings:
     imu_rate_hz: float = 100.0
     protocol_start_s: float = 0.0  # sensor time at which the calibration protocol begins
     use_mag: bool = True
+    sensor_timeout_s: float = 0.2  # sensor time behind the newest sample after which a sensor is silent
 
 
 class DevicePipeline:
@@ -41,8 +51,10 @@ class DevicePipeline:
         model: AEPM,
         thigh: ThighRegressor | None = None,
         estimator: WindowEstimator | None = None,
+        calibrations: SourceCalibrations | None = None,
     ) -> None:
-        """``estimator``: the model's serving path, when one is already built (tracing takes a second)."""
+        """``estimator``: the model's serving path, when one is already built (tracing takes a second);
+        ``calibrations``: the variance recalibrations (default: none, each source's own variance)."""
         self.settings = settings
         self.preset = PRESETS[settings.preset]
         if model.config.n_tokens != self.preset.n_tokens:
@@ -54,11 +66,13 @@ class DevicePipeline:
         )  # fmt: skip
         self.estimator = estimator or WindowEstimator(model)
         self.thigh = thigh
-        self.fusion = KneeFusion(FusionSettings(sources=("aepm", "thigh") if thigh else ("aepm",)))
+        sources = ("aepm", "thigh") if thigh else ("aepm",)
+        self.fusion = CalibratedFusion(FusionSettings(sources=sources), calibrations)
         self.window: deque[np.ndarray] = deque(maxlen=model.config.n_frames)
         self.thigh_window: deque[np.ndarray] = deque(maxlen=thigh.config.n_frames if thigh else 1)
         self.next_frame = 0  # index on the model-rate grid
         self.last_t_s = dict.fromkeys(self.preset.segments, -math.inf)
+        self.publishing = False  # from the first estimate on, every frame is published
 
     def frame_time_s(self, index: int) -> float:
         return self.settings.protocol_start_s + index / MODEL_RATE_HZ
@@ -81,9 +95,10 @@ class DevicePipeline:
             return []
         if self.next_frame == 0:  # the first frame after the protocol's moves
             self.next_frame = math.ceil((self.front.facing_grid_s[-1] - self.settings.protocol_start_s) * MODEL_RATE_HZ)
-        newest = min(self.last_t_s.values())
+        newest = max(self.last_t_s.values())
+        sounding = min(t for t in self.last_t_s.values() if t >= newest - self.settings.sensor_timeout_s)
         estimates = []
-        while self.frame_time_s(self.next_frame) <= newest:
+        while self.frame_time_s(self.next_frame) <= sounding:
             estimates.extend(self._frame(self.next_frame, received_s))
             self.next_frame += 1
         return estimates
@@ -91,32 +106,44 @@ class DevicePipeline:
     def _frame(self, index: int, received_s: float) -> list[KneeEstimate]:
         t_s = self.frame_time_s(index)
         times = np.array([self.frame_time_s(index - 1), t_s])  # the frame before gives the rates
+        before, now = self.front.present(times[0]), self.front.present(t_s)
+        present = {s: before[s] and now[s] for s in now}
         front = self.front.orientations(times)
         self.front.forget_before(times[0])
         shank = np.broadcast_to([0.0, 0.0, 0.0, 1.0], (2, 1, 4))  # the prosthesis: masked, any value
         orientations = SegmentOrientations(
             MODEL_RATE_HZ, (*front.segments, "r_shank"), np.concatenate([front.quats, shank], axis=1)
         )
-        self.window.append(joint_tokens(orientations, self.preset)[-1].astype(np.float32))
         aepm = thigh = None
+        if all(present.values()):
+            self.window.append(joint_tokens(orientations, self.preset)[-1].astype(np.float32))
+        else:
+            self.window.clear()  # a window of stale frames is no window: 25 fresh ones again
         if len(self.window) == self.window.maxlen:
             samples = self.estimator(np.stack(self.window))  # (N, 3) knee-token samples
             flexion = flexion_from_knee_token(samples, self.settings.preset)
             mean = float(flexion_from_knee_token(samples.mean(axis=0, keepdims=True), self.settings.preset)[0])
-            aepm = SourceEstimate(mean_deg=mean, var_deg2=max(float(flexion.std()), MIN_STD_DEG) ** 2)
-            self.fusion.update("aepm", t_s, aepm.mean_deg, aepm.var_deg2)
+            aepm = RawEstimate(mean, max(float(flexion.std()), MIN_STD_DEG) ** 2)
         if self.thigh is not None:
-            self.thigh_window.append(thigh_features(orientations.rotation("r_thigh"), MODEL_RATE_HZ)[-1])
+            if present["r_thigh"]:
+                self.thigh_window.append(thigh_features(orientations.rotation("r_thigh"), MODEL_RATE_HZ)[-1])
+            else:
+                self.thigh_window.clear()
             if len(self.thigh_window) == self.thigh_window.maxlen:
-                mean_deg, var_deg2 = self.thigh.estimate_window(np.stack(self.thigh_window))
-                thigh = SourceEstimate(mean_deg=mean_deg, var_deg2=var_deg2)
-                self.fusion.update("thigh", t_s, mean_deg, var_deg2)
-        if aepm is None and thigh is None:
+                thigh = RawEstimate(*self.thigh.estimate_window(np.stack(self.thigh_window)))
+        if aepm is None and thigh is None and not self.publishing:
             return []
-        fused = self.fusion.estimate(t_s)
+        self.publishing = True
+        step = self.fusion.step(t_s, aepm, thigh)
+        fused = step.fused
         return [
             KneeEstimate(
-                t=t_s, angle_deg=fused.angle_deg, var_deg2=fused.var_deg2, aepm=aepm, thigh=thigh,
-                status=fused.status, latency_ms=(time.perf_counter() - received_s) * 1e3,
+                t=t_s, angle_deg=fused.angle_deg, var_deg2=fused.var_deg2, aepm=_message(step.aepm),
+                thigh=_message(step.thigh), status=fused.status,
+                latency_ms=(time.perf_counter() - received_s) * 1e3,
             )
         ]  # fmt: skip
+
+
+def _message(estimate: RawEstimate | None) -> SourceEstimate | None:
+    return None if estimate is None else SourceEstimate(mean_deg=estimate.mean_deg, var_deg2=estimate.var_deg2)

@@ -20,7 +20,9 @@ class ServeSettings(BaseSettings):
     device: str = Field("demo", pattern=r"^[A-Za-z0-9_-]{1,64}$")
     sensors: Literal["full", "sparse8", "legs4"] = "full"
     weights: Path | None = None  # default: the shipped model of the preset
-    thigh_weights: Path | None = None  # the thigh-only estimator; none: AEPM alone
+    thigh: bool = True  # fuse the thigh-only estimator with AEPM
+    thigh_weights: Path | None = None  # default: the shipped thigh-only estimator
+    variance_calibration: Path | None = None  # default: the shipped one of the preset, where there is one
     imu_rate_hz: float = Field(100.0, gt=0.0, le=2000.0)
     mode: Literal["peer", "client"] = "peer"
     listen: list[str] = Field(default_factory=lambda: [DEFAULT_LISTEN])

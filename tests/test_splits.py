@@ -23,3 +23,13 @@ def test_splits_are_disjoint_and_keep_test_subjects_out(data_root):
     # Validation comes from training subjects only.
     assert {f.subject for f in validation if f.dataset == "h36m"} <= {"S1", "S6", "S7", "S8", "S9", "S11"}
     assert len(test) == 27 and len([f for f in test if f.dataset == "h36m"]) == 24
+
+
+def test_calibration_subjects_leave_training_only_when_held_out(data_root):
+    calibration = {f.path for f in split_files(data_root, "calibration")}
+    assert {f.subject for f in split_files(data_root, "calibration") if f.dataset == "h36m"} == {"S11"}
+    assert not calibration & {f.path for f in split_files(data_root, "test")}
+    held_out_train = {f.path for f in split_files(data_root, "train", hold_out=True)}
+    assert not calibration & held_out_train
+    assert calibration & {f.path for f in split_files(data_root, "train")}  # the paper's split keeps S11
+    assert held_out_train < {f.path for f in split_files(data_root, "train")}

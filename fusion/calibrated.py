@@ -1,0 +1,68 @@
+"""The fusion as the system runs it: recalibrated source variances in, recalibrated variance out.
+
+Per model frame, AEPM's and the thigh estimator's raw estimates (either may be missing) have their
+variances recalibrated, update the Kalman filter, and the filter's estimate at the frame has its
+variance recalibrated in turn (see ``fusion.variance`` for why each step needs it). Every model
+reads the sources' disagreement over the last second too. The live
+pipeline and offline evaluation both call :meth:`CalibratedFusion.step`, frame by frame, so they
+publish the same numbers.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from fusion.kalman import FusedEstimate, FusionSettings, KneeFusion
+from fusion.variance import SourceCalibrations
+
+
+@dataclass(frozen=True)
+class SourceEstimate:
+    mean_deg: float
+    var_deg2: float
+
+
+@dataclass(frozen=True)
+class FusionStep:
+    """One frame's result: the calibrated source estimates that went in and the fused one."""
+
+    aepm: SourceEstimate | None
+    thigh: SourceEstimate | None
+    fused: FusedEstimate
+    disagreement_deg2: float  # mean squared AEPM - thigh over the last second; NaN without both
+
+
+DISAGREEMENT_S = 1.0  # how far back the sources' disagreement is averaged
+
+
+class CalibratedFusion:
+    def __init__(self, settings: FusionSettings, calibrations: SourceCalibrations | None = None) -> None:
+        self.filter = KneeFusion(settings)
+        self.calibrations = calibrations or SourceCalibrations()
+        self._disagreements: deque[tuple[float, float]] = deque()  # (t_s, (aepm - thigh)²)
+
+    def _disagreement_deg2(self, t_s: float, aepm: SourceEstimate | None, thigh: SourceEstimate | None) -> float:
+        if aepm is not None and thigh is not None:
+            self._disagreements.append((t_s, (aepm.mean_deg - thigh.mean_deg) ** 2))
+        while self._disagreements and self._disagreements[0][0] <= t_s - DISAGREEMENT_S:
+            self._disagreements.popleft()
+        return float(np.mean([d for _, d in self._disagreements])) if self._disagreements else float("nan")
+
+    def _calibrated(self, source: str, raw: SourceEstimate | None, disagreement_deg2: float) -> SourceEstimate | None:
+        if raw is None:
+            return None
+        return SourceEstimate(raw.mean_deg, float(self.calibrations.of(source).apply(raw.var_deg2, disagreement_deg2)))
+
+    def step(self, t_s: float, aepm: SourceEstimate | None, thigh: SourceEstimate | None) -> FusionStep:
+        """Raw estimates for the frame at ``t_s`` (None where a source has none) -> the fused estimate."""
+        disagreement = self._disagreement_deg2(t_s, aepm, thigh)
+        aepm, thigh = self._calibrated("aepm", aepm, disagreement), self._calibrated("thigh", thigh, disagreement)
+        for source, estimate in (("aepm", aepm), ("thigh", thigh)):
+            if estimate is not None:
+                self.filter.update(source, t_s, estimate.mean_deg, estimate.var_deg2)
+        fused = self.filter.estimate(t_s)
+        model = self.calibrations.fused
+        var = min(float(model.apply(fused.var_deg2, disagreement)), self.filter.settings.max_var_deg2)
+        published = FusedEstimate(fused.t_s, fused.angle_deg, var, fused.status, fused.fresh_sources)
+        return FusionStep(aepm, thigh, published, disagreement)

@@ -1,0 +1,108 @@
+"""Fitting the variance recalibrations of ``fusion.variance`` on held-out recordings.
+
+Held out: the validation split, or the calibration split (subjects a model trained with
+``--hold-out-calibration`` never saw, so that the fit sees the errors a new wearer would get).
+Every recording goes through AEPM and the thigh estimator twice, from mocap joint angles and
+through the IMU front end, so that one calibration holds for both inputs. The sources are fitted
+first; the fused output is fitted on the filter run with the calibrated sources. Every recording
+weighs alike, as in the evaluation's averages.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from aepm.evaluate import estimate_track
+from aepm.model import AEPM
+from aepm.splits import split_files
+from aepm.train import ALL_DATASETS
+from aepm.windows import track_from_file, track_from_imu
+from fusion.kalman import FusionSettings
+from fusion.offline import KneeSeries, aepm_series, fuse_series, thigh_series
+from fusion.thigh import ThighRegressor
+from fusion.variance import SourceCalibrations, VarianceModel, calibration_figures, fit_variance
+from imu_pose.noise import NoiseProfile
+
+
+@dataclass(frozen=True)
+class HeldOutSeries:
+    """One held-out recording through one input: truth and both sources' raw series."""
+
+    source: str
+    input: str
+    truth_deg: np.ndarray  # (F',)
+    aepm: KneeSeries
+    thigh: KneeSeries
+
+
+def collect_held_out(
+    model: AEPM,
+    thigh: ThighRegressor,
+    preset: str,
+    data_root: str | Path,
+    noise: NoiseProfile,
+    seed: int,
+    split: str = "validation",
+) -> list[HeldOutSeries]:
+    """Both sources' raw series on every recording of ``split`` (validation, or calibration for a
+    model trained with the calibration subjects held out), through both inputs."""
+    if split == "test":
+        raise ValueError("variances are never fitted on test data")
+    collected = []
+    for file in split_files(data_root, split, ALL_DATASETS):
+        for input in ("angles", "imu"):
+            track = track_from_imu(file, preset, noise, seed) if input == "imu" else track_from_file(file, preset)
+            if len(track.tokens) < model.config.n_frames:
+                continue
+            estimate = estimate_track(model, track, preset)
+            collected.append(HeldOutSeries(
+                str(file.path), input, estimate.truth_deg, aepm_series(estimate),
+                thigh_series(thigh, track, model.config.n_frames),
+            ))  # fmt: skip
+    return collected
+
+
+def _pooled(series: list[HeldOutSeries], source: str) -> tuple[np.ndarray, np.ndarray]:
+    errors = np.concatenate([getattr(s, source).mean_deg - s.truth_deg for s in series])
+    return errors, np.concatenate([getattr(s, source).var_deg2 for s in series])
+
+
+def _recording_weights(series: list[HeldOutSeries]) -> np.ndarray:
+    """Per frame, one over its recording's length: every recording counts alike."""
+    return np.concatenate([np.full(len(s.truth_deg), 1.0 / len(s.truth_deg)) for s in series])
+
+
+def fit_from_series(
+    series: list[HeldOutSeries], settings: FusionSettings | None = None
+) -> tuple[SourceCalibrations, dict]:
+    """Calibrations and, per source, the held-out figures before and after."""
+    settings = settings or FusionSettings()
+    weights = _recording_weights(series)
+    # The raw sources through the filter: the disagreement each frame's calibration reads.
+    raw = [fuse_series(s.aepm, s.thigh, settings, SourceCalibrations()) for s in series]
+    disagreement = np.concatenate([f.disagreement_deg2 for f in raw])
+    figures: dict[str, dict] = {}
+    fitted: dict[str, VarianceModel] = {}
+    for source in ("aepm", "thigh"):
+        errors, var = _pooled(series, source)
+        fitted[source] = fit_variance(errors, var, disagreement, weights)
+        figures[source] = _figures(errors, var, fitted[source].apply(var, disagreement), weights)
+    sources_only = SourceCalibrations(aepm=fitted["aepm"], thigh=fitted["thigh"])
+    fused = [fuse_series(s.aepm, s.thigh, settings, sources_only) for s in series]
+    errors = np.concatenate([f.fused.mean_deg - s.truth_deg for f, s in zip(fused, series, strict=True)])
+    var = np.concatenate([f.fused.var_deg2 for f in fused])  # the filter's own: no output model yet
+    fitted["fused"] = fit_variance(errors, var, disagreement, weights)
+    figures["fused"] = _figures(errors, var, fitted["fused"].apply(var, disagreement), weights)
+    figures["mean_nis"] = float(np.mean([f.counters.mean_nis for f in fused]))
+    figures["n_recordings"] = len({s.source for s in series})
+    return SourceCalibrations(**fitted), figures
+
+
+def _figures(errors: np.ndarray, raw_var: np.ndarray, calibrated_var: np.ndarray, weights: np.ndarray) -> dict:
+    """Held-out figures, every recording weighted alike: RMSE, and the calibration before and after."""
+    return {
+        "rmse_deg": float(np.sqrt(np.sum(weights * errors**2) / np.sum(weights))),
+        "raw": calibration_figures(errors, raw_var, weights),
+        "calibrated": calibration_figures(errors, calibrated_var, weights),
+    }

@@ -1,0 +1,129 @@
+"""Variance recalibration: what a source says about its spread, mapped to what its errors show.
+
+AEPM's samples spread far less than its errors (best-of-N training rewards a tight cloud near the
+truth), a thigh regressor fit by likelihood on its own training subjects is over-confident on new
+ones, and a Kalman filter fed estimates whose errors are correlated over many frames believes it
+averages them away. Each (the two sources, and the filter's output) gets a variance log-linear in
+its own and in D, the mean squared disagreement of the two sources over the last second: when
+AEPM and the thigh estimator have long disagreed, one of them is wrong whatever each claims (on
+validation, the strongest sign of a large error), and the one more often wrong then should count
+for less in the filter. Fitted on held-out recordings (never test data): the likelihood of the
+errors there chooses the parameters, then a common factor brings the interval coverages close to
+a Gaussian's (see ``fit_variance``).
+"""
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize
+
+SOURCES = ("aepm", "thigh", "fused")
+# What an honest Gaussian variance gives, and the tolerance the system is held to (DESIGN.md).
+NOMINAL = {"coverage_1sigma": 0.683, "coverage_2sigma": 0.954, "mean_z2": 1.0}
+TOLERANCE = {"coverage_1sigma": 0.05, "coverage_2sigma": 0.03, "mean_z2": 0.25}
+
+
+@dataclass(frozen=True)
+class VarianceModel:
+    """var' = exp(log_scale) · var^var_power · (D + 1)^d_power (deg²), with D the sources' mean
+    squared disagreement (deg²) over the last second; the default returns var itself."""
+
+    log_scale: float = 0.0
+    var_power: float = 1.0
+    d_power: float = 0.0
+    missing_d_deg2: float = 0.0  # D when no frame of the last second had both sources
+
+    def apply(self, var_deg2: np.ndarray | float, disagreement_deg2: np.ndarray | float) -> np.ndarray | float:
+        d = np.where(np.isfinite(disagreement_deg2), disagreement_deg2, self.missing_d_deg2)
+        return np.exp(self.log_scale) * np.power(var_deg2, self.var_power) * np.power(d + 1.0, self.d_power)
+
+
+def _weights(n: int, weights: np.ndarray | None) -> np.ndarray:
+    return np.full(n, 1.0 / n) if weights is None else np.asarray(weights, float) / np.sum(weights)
+
+
+def _coverage_factor(error_deg: np.ndarray, var_deg2: np.ndarray, w: np.ndarray) -> float:
+    """The factor on ``var_deg2`` whose ±1σ, ±2σ coverage and mean z² lie closest to a Gaussian's,
+    each in units of its tolerance."""
+
+    def distance(factor: float) -> float:
+        figures = calibration_figures(error_deg, factor * var_deg2, w)
+        return sum(((figures[k] - NOMINAL[k]) / TOLERANCE[k]) ** 2 for k in NOMINAL)
+
+    factors = np.exp(np.linspace(np.log(0.5), np.log(2.0), 141))
+    return float(factors[np.argmin([distance(f) for f in factors])])
+
+
+def fit_variance(
+    error_deg: np.ndarray,
+    var_deg2: np.ndarray,
+    disagreement_deg2: np.ndarray,
+    weights: np.ndarray | None = None,
+) -> VarianceModel:
+    """The model of a source's (or the filter's) variance from its errors where it claims ``var_deg2``.
+
+    The weighted Gaussian NLL, convex in the log-linear parameters, chooses them. Errors of a pose
+    estimator are heavier-tailed than a Gaussian (most frames close, some activities far off), so
+    the NLL optimum over-covers at ±1σ; a common factor then brings the ±1σ, ±2σ coverages and the
+    mean z² closest to a Gaussian's, each in units of its tolerance (``TOLERANCE``). ``weights``:
+    per frame, e.g. one over the recording's length so that every recording counts alike, as the
+    evaluation's averages do. ``disagreement_deg2`` is NaN where the last second had no frame with
+    both sources; those frames read the weighted mean of the others.
+    """
+    w = _weights(len(var_deg2), weights)
+    error2 = np.asarray(error_deg, float) ** 2
+    known = np.isfinite(disagreement_deg2)
+    missing = float(np.sum(w[known] * disagreement_deg2[known]) / np.sum(w[known])) if known.any() else 0.0
+    d = np.where(known, disagreement_deg2, missing)
+    features = np.column_stack([np.ones(len(d)), np.log(var_deg2), np.log(d + 1.0)])  # (N, 3)
+
+    def nll(params: np.ndarray) -> float:
+        log_var = features @ params
+        return float(np.sum(w * (log_var + error2 * np.exp(-log_var))))
+
+    params = minimize(nll, np.array([0.0, 1.0, 0.0]), method="BFGS").x
+    factor = _coverage_factor(error_deg, np.exp(features @ params), w)
+    return VarianceModel(float(params[0] + np.log(factor)), float(params[1]), float(params[2]), missing)
+
+
+def calibration_figures(error_deg: np.ndarray, var_deg2: np.ndarray, weights: np.ndarray | None = None) -> dict:
+    """Coverage of the ±1σ and ±2σ intervals, mean z² and mean NLL of errors under variances
+    (weighted means where ``weights`` are given)."""
+    var = np.asarray(var_deg2, float)
+    z2 = np.asarray(error_deg, float) ** 2 / var
+    w = _weights(len(z2), weights)
+    return {
+        "n_frames": len(z2),
+        "coverage_1sigma": float(np.sum(w * (z2 <= 1.0))),
+        "coverage_2sigma": float(np.sum(w * (z2 <= 4.0))),
+        "mean_z2": float(np.sum(w * z2)),
+        "nll": float(np.sum(w * (0.5 * np.log(2 * np.pi * var) + 0.5 * z2))),
+    }
+
+
+@dataclass(frozen=True)
+class SourceCalibrations:
+    """One calibration per source and the fused variance model, as shipped beside a preset's weights."""
+
+    aepm: VarianceModel = VarianceModel()
+    thigh: VarianceModel = VarianceModel()
+    fused: VarianceModel = VarianceModel()
+
+    def of(self, source: str) -> VarianceModel:
+        return getattr(self, source)
+
+
+def save_calibrations(calibrations: SourceCalibrations, record: dict, path: str | Path) -> None:
+    """The calibrations plus ``record`` (how they were fitted, and the validation figures)."""
+    payload = {**record, "calibrations": {s: asdict(calibrations.of(s)) for s in SOURCES}}
+    Path(path).write_text(json.dumps(payload, indent=2) + "\n")
+
+
+def load_calibrations(path: str | Path) -> SourceCalibrations:
+    try:
+        saved = json.loads(Path(path).read_text())["calibrations"]
+        return SourceCalibrations(**{s: VarianceModel(**saved[s]) for s in SOURCES})
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{path}: not a variance calibration file ({error})") from None

@@ -1,0 +1,85 @@
+"""Commands of the fusion stage: ``train-thigh`` (the thigh-only estimator) and ``fit-variance``
+(each source's variance recalibration on the validation split)."""
+
+import argparse
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+from aepm.weights import default_weights, load_model, sha256
+from fusion.fit_variance import collect_held_out, fit_from_series
+from fusion.thigh_training import ThighTrainSettings, load_thigh, train_thigh
+from fusion.variance import save_calibrations
+from fusion.weights import default_calibrations, default_thigh_weights
+from imu_pose.datasets import default_data_root
+from imu_pose.noise import NOISE_PROFILES
+
+_THIGH_DEFAULTS = ThighTrainSettings()
+
+
+def _data_root(args: argparse.Namespace) -> Path:
+    root = args.data or default_data_root()
+    if root is None:
+        raise ValueError("no shared data folder found; pass --data DIR")
+    return Path(root)
+
+
+def _train_thigh(args: argparse.Namespace) -> int:
+    settings = ThighTrainSettings(data_root=str(_data_root(args)), run_dir=str(args.run_dir), seed=args.seed,
+                                  steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+                                  hold_out_calibration=args.hold_out_calibration)  # fmt: skip
+    print(json.dumps(train_thigh(settings), indent=2))
+    return 0
+
+
+def _fit_variance(args: argparse.Namespace) -> int:
+    aepm_path = args.weights or default_weights(args.sensors)
+    thigh_path = args.thigh_weights or default_thigh_weights()
+    held_out = collect_held_out(
+        load_model(aepm_path), load_thigh(thigh_path), args.sensors, _data_root(args),
+        NOISE_PROFILES[args.noise], args.seed, args.split,
+    )  # fmt: skip
+    calibrations, figures = fit_from_series(held_out)
+    out = args.out or default_calibrations(args.sensors)
+    record = {
+        "command": f"kneestream fit-variance --sensors {args.sensors} --split {args.split} --noise {args.noise} "
+                   f"--seed {args.seed}",
+        "split": args.split, "inputs": ["angles", "imu"],
+        "aepm_weights": {"path": Path(aepm_path).name, "sha256": sha256(aepm_path)},
+        "thigh_weights": {"path": Path(thigh_path).name, "sha256": sha256(thigh_path)},
+        "held_out": figures,
+    }  # fmt: skip
+    save_calibrations(calibrations, record, out)
+    print(json.dumps({"calibrations": {s: asdict(calibrations.of(s)) for s in ("aepm", "thigh", "fused")},
+                      "held_out": figures}, indent=2))  # fmt: skip
+    print(f"written: {out.name}")
+    return 0
+
+
+def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
+    thigh = commands.add_parser("train-thigh", help="train the thigh-only knee estimator")
+    thigh.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
+    thigh.add_argument("--run-dir", type=Path, default=Path(_THIGH_DEFAULTS.run_dir))
+    thigh.add_argument("--seed", type=int, default=_THIGH_DEFAULTS.seed)
+    thigh.add_argument("--steps", type=int, default=_THIGH_DEFAULTS.steps)
+    thigh.add_argument("--batch-size", type=int, default=_THIGH_DEFAULTS.batch_size)
+    thigh.add_argument("--lr", type=float, default=_THIGH_DEFAULTS.lr)
+    thigh.add_argument(
+        "--hold-out-calibration", action="store_true",
+        help="leave the calibration split's subjects (Human3.6M S11, CMU 16) out of training",
+    )  # fmt: skip
+    thigh.set_defaults(run=_train_thigh)
+
+    fit = commands.add_parser("fit-variance", help="recalibrate each source's variance on the validation split")
+    fit.add_argument("--sensors", default="full", choices=("full", "sparse8", "legs4"))
+    fit.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
+    fit.add_argument("--weights", type=Path, help="AEPM weights (default: the shipped model of the preset)")
+    fit.add_argument("--thigh-weights", type=Path, help="default: the shipped thigh estimator")
+    fit.add_argument("--noise", default="mems", choices=tuple(NOISE_PROFILES), help="IMU noise of the imu input")
+    fit.add_argument("--seed", type=int, default=0, help="sensor mounting and noise seed of the imu input")
+    fit.add_argument(
+        "--split", default="validation", choices=("validation", "calibration"),
+        help="held-out recordings to fit on: calibration only for a model trained with --hold-out-calibration",
+    )  # fmt: skip
+    fit.add_argument("--out", type=Path, help="default: fusion/weights/variance-<sensors>.json")
+    fit.set_defaults(run=_fit_variance)

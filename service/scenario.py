@@ -1,0 +1,73 @@
+"""Sensor faults on a synthetic suit, fed through a device pipeline without a network.
+
+The degradation checks and the clinician figure need the pipeline's exact response to a sensor
+going silent: here a suit's batches go through :class:`DevicePipeline` in sensor-time order, as the
+daemon's worker would receive them, except those of the silenced segments inside their spans.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aepm.windows import MODEL_RATE_HZ
+from fusion.kalman import FusionCounters
+from fusion.offline import FusedSeries, KneeSeries
+from imu_pose.canonical import segment_orientations
+from imu_pose.presets import knee_flexion_deg
+from imu_pose.recording import Recording
+from imu_pose.resample import resample
+from imu_pose.synthetic import SyntheticSuit
+from service.messages import ImuBatch, KneeEstimate
+from service.pipeline import DevicePipeline
+
+
+@dataclass(frozen=True)
+class Silence:
+    segments: tuple[str, ...]
+    start_s: float  # motion time (from the recording's first frame)
+    end_s: float
+
+
+def suit_batches(suit: SyntheticSuit, samples_per_batch: int, silences: tuple[Silence, ...] = ()) -> list:
+    """(segment, ImuBatch) in sensor-time order, without the samples of the silenced spans."""
+    batches = []
+    for segment, stream in suit.streams.items():
+        keep = np.ones(len(stream.t_s), bool)
+        for silence in silences:
+            if segment in silence.segments:
+                motion_s = stream.t_s - suit.motion_start_s
+                keep &= ~((motion_s >= silence.start_s) & (motion_s < silence.end_s))
+        t_s, gyr, acc, mag = stream.t_s[keep], stream.gyr_rad_s[keep], stream.acc_m_s2[keep], stream.mag_ut[keep]
+        for k in range(0, len(t_s), samples_per_batch):
+            part = slice(k, k + samples_per_batch)
+            batch = ImuBatch(v=1, t=t_s[part].tolist(), gyr=gyr[part].tolist(), acc=acc[part].tolist(),
+                             mag=mag[part].tolist())  # fmt: skip
+            batches.append((segment, batch))
+    return sorted(batches, key=lambda b: b[1].t[-1])
+
+
+def run_scenario(
+    pipeline: DevicePipeline, suit: SyntheticSuit, silences: tuple[Silence, ...] = (), samples_per_batch: int = 5
+) -> list[KneeEstimate]:
+    batches = suit_batches(suit, samples_per_batch, silences)
+    return [estimate for segment, batch in batches for estimate in pipeline.push(segment, batch)]
+
+
+def truth_at(recording: Recording, suit: SyntheticSuit, t_s: np.ndarray) -> np.ndarray:
+    """The recording's knee flexion (deg) at sensor times ``t_s`` (model frames); NaN outside it."""
+    truth = knee_flexion_deg(segment_orientations(resample(recording.motion, MODEL_RATE_HZ), recording.rig))
+    index = np.round((np.asarray(t_s) - suit.motion_start_s) * MODEL_RATE_HZ).astype(int)
+    inside = (index >= 0) & (index < len(truth))
+    return np.where(inside, truth[np.clip(index, 0, len(truth) - 1)], np.nan)
+
+
+def fused_series(estimates: list[KneeEstimate], counters: FusionCounters) -> FusedSeries:
+    """The published estimates as series (NaN where a source gave none), for scoring and figures."""
+
+    def source(name: str) -> KneeSeries:
+        values = [getattr(e, name) for e in estimates]
+        return KneeSeries(np.array([v.mean_deg if v else np.nan for v in values]),
+                          np.array([v.var_deg2 if v else np.nan for v in values]))  # fmt: skip
+
+    fused = KneeSeries(np.array([e.angle_deg for e in estimates]), np.array([e.var_deg2 for e in estimates]))
+    return FusedSeries(source("aepm"), source("thigh"), fused, np.array([e.status for e in estimates]), counters)

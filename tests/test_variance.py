@@ -1,0 +1,63 @@
+"""Variance recalibration: the fit recovers a known miscalibration, and files round-trip."""
+
+import numpy as np
+import pytest
+
+from fusion.calibrated import CalibratedFusion, SourceEstimate
+from fusion.kalman import FusionSettings
+from fusion.variance import (
+    SourceCalibrations,
+    VarianceModel,
+    calibration_figures,
+    fit_variance,
+    load_calibrations,
+    save_calibrations,
+)
+
+
+def test_fit_recovers_a_known_miscalibration():
+    rng = np.random.default_rng(0)
+    n = 200_000
+    claimed = rng.uniform(0.5, 40.0, n)  # deg², what a source says
+    disagreement = rng.exponential(50.0, n)
+    disagreement[:1000] = np.nan  # frames without both sources
+    truth = VarianceModel(np.log(3.0), 0.8, 0.4, missing_d_deg2=50.0)
+    errors = rng.normal(0.0, np.sqrt(truth.apply(claimed, disagreement)))  # what its errors show
+    fitted = fit_variance(errors, claimed, disagreement)
+    assert (fitted.var_power, fitted.d_power) == pytest.approx((0.8, 0.4), abs=0.03)
+    assert fitted.missing_d_deg2 == pytest.approx(50.0, rel=0.05)
+    before = calibration_figures(errors, claimed)
+    after = calibration_figures(errors, fitted.apply(claimed, disagreement))
+    assert before["mean_z2"] > 2.0
+    assert after["coverage_1sigma"] == pytest.approx(0.683, abs=0.01)
+    assert after["coverage_2sigma"] == pytest.approx(0.954, abs=0.01)
+    assert after["mean_z2"] == pytest.approx(1.0, abs=0.05)
+    assert after["nll"] < before["nll"]
+
+
+def test_calibrations_round_trip_and_bad_files_fail_in_one_line(tmp_path):
+    calibrations = SourceCalibrations(aepm=VarianceModel(1.0, 0.5, 0.3), thigh=VarianceModel(2.0, 1.0, 0.0, 40.0))
+    path = tmp_path / "variance.json"
+    save_calibrations(calibrations, {"split": "calibration"}, path)
+    assert load_calibrations(path) == calibrations
+    (tmp_path / "bad.json").write_text('{"calibrations": {"aepm": {}}}')
+    with pytest.raises(ValueError, match="not a variance calibration file"):
+        load_calibrations(tmp_path / "bad.json")
+
+
+def test_calibrated_fusion_publishes_calibrated_variances():
+    aepm_model = VarianceModel(np.log(10.0), 1.0, 0.5, missing_d_deg2=3.0)
+    fused_model = VarianceModel(np.log(2.0), 1.0, 1.0, missing_d_deg2=3.0)
+    calibrations = SourceCalibrations(aepm=aepm_model, fused=fused_model)
+    sources = FusionSettings(sources=("aepm", "thigh"))
+    fusion = CalibratedFusion(sources, calibrations)
+    step = fusion.step(0.0, SourceEstimate(30.0, 1.0), None)
+    assert np.isnan(step.disagreement_deg2)  # only one source so far: the models' stand-in D
+    assert step.aepm.var_deg2 == pytest.approx(10.0 * 4.0**0.5)
+    raw = CalibratedFusion(sources, SourceCalibrations(aepm=aepm_model))
+    raw_var = raw.step(0.0, SourceEstimate(30.0, 1.0), None).fused.var_deg2
+    assert step.fused.var_deg2 == pytest.approx(2.0 * raw_var * 4.0)
+    assert step.fused.angle_deg == pytest.approx(30.0)
+    both = fusion.step(0.02, SourceEstimate(30.0, 1.0), SourceEstimate(36.0, 25.0))
+    assert both.disagreement_deg2 == pytest.approx(36.0)
+    assert both.aepm.var_deg2 == pytest.approx(10.0 * 37.0**0.5) and both.fused.status == "ok"
