@@ -21,7 +21,8 @@ def _spans(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def plot_fusion(truth_deg: np.ndarray, fused: FusedSeries, rate_hz: float, title: str, path: Path,
-                t0_s: float = 0.0) -> None:  # fmt: skip
+                t0_s: float = 0.0, span_s: tuple[float, float] | None = None) -> None:  # fmt: skip
+    """``span_s``: the stretch of time to show (default: all)."""
     time_s = t0_s + np.arange(len(truth_deg)) / rate_hz
     figure, axis = plt.subplots(figsize=(12, 3.6))
     for start, end in _spans(fused.status != "ok"):
@@ -35,6 +36,8 @@ def plot_fusion(truth_deg: np.ndarray, fused: FusedSeries, rate_hz: float, title
         axis.plot(time_s, series.mean_deg, color=COLOURS[name], lw=1.6 if name == "fused" else 0.9,
                   label=f"{name} (±2σ band)")  # fmt: skip
     axis.plot(time_s, truth_deg, color="black", lw=1.0, label="truth")
+    if span_s is not None:
+        axis.set_xlim(*span_s)
     axis.set_xlabel("time (s)")
     axis.set_ylabel("right knee flexion (deg)")
     axis.set_title(title, fontsize=9)

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from aepm.weights import default_weights, load_model
 from fusion.figure import plot_fusion
@@ -33,7 +34,8 @@ GAP_S = 5.0
 
 
 def _rmse(error: np.ndarray) -> float:
-    return float(np.sqrt(np.nanmean(error**2)))
+    """NaN where the source gave no estimate at all."""
+    return float(np.sqrt(np.nanmean(error**2))) if np.isfinite(error).any() else float("nan")
 
 
 def recovery_s(t_s: np.ndarray, status: np.ndarray, return_s: float) -> float:
@@ -49,11 +51,12 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/results"))
     args = parser.parse_args()
     root = default_data_root()
-    path = args.recording or (root / "h36m/S5/walking_1.txt" if root else None)
-    file = describe(path) if path else None
+    path = args.recording or (root / "h36m/S5/walking_1.txt.xz" if root else None)
+    file = describe(path) if path and path.is_file() else None
     if file is None:
         print("give a Human3.6M or CMU recording from the shared data folder", file=sys.stderr)
         return 2
+    torch.set_num_threads(1)  # one window per frame, as the daemon runs it
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
     model, thigh = load_model(default_weights("full")), load_thigh(default_thigh_weights())
@@ -90,7 +93,7 @@ def main() -> int:
             args.out.mkdir(parents=True, exist_ok=True)
             figure = args.out / "degradation-upper-body.png"
             plot_fusion(truth, series, 50.0, f"{file.path.name}, full suit: upper-body sensors silent for 5 s",
-                        figure, t0_s=float(t_s[0]))  # fmt: skip
+                        figure, t0_s=float(t_s[0]), span_s=(start_s - 5.0, start_s + GAP_S + 5.0))  # fmt: skip
             print(f"\nfigure: {figure}\n")
     return 0
 

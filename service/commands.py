@@ -9,6 +9,7 @@ import threading
 import time
 from pathlib import Path
 
+import torch
 import zenoh
 
 from aepm.weights import default_weights, load_model
@@ -52,6 +53,9 @@ def run_serve(args: argparse.Namespace) -> int:
         args.config, device=args.device, sensors=args.sensors, weights=args.weights, mode=args.mode,
         listen=args.listen, connect=args.connect,
     )  # fmt: skip
+    # One window per frame: intra-op threads only add synchronisation, and spin against the
+    # filters and Zenoh's threads on a small machine (several times slower on 2 cores).
+    torch.set_num_threads(1)
     model = load_model(settings.weights or default_weights(settings.sensors))
     thigh = load_thigh(settings.thigh_weights or default_thigh_weights()) if settings.thigh else None
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)

@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import torch
 
 from aepm.evaluate import estimate_track
 from aepm.weights import default_weights, load_model
@@ -27,6 +28,15 @@ from service.scenario import Silence, fused_series, run_scenario, truth_at
 
 UPPER_BODY = ("sternum", "head", "l_shoulder", "r_shoulder", "l_upper_arm", "r_upper_arm", "l_forearm", "r_forearm")
 SILENT_S = (7.0, 12.0)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One window per frame, as the daemon runs it (``serve`` sets one thread)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")
