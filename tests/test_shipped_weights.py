@@ -7,6 +7,9 @@ import pytest
 from aepm.evaluate import average, estimate_track, score
 from aepm.weights import WEIGHTS_DIR, load_model, sha256
 from aepm.windows import track_from_file
+from fusion.offline import thigh_series
+from fusion.thigh_training import load_thigh
+from fusion.weights import WEIGHTS_DIR as FUSION_WEIGHTS
 from imu_pose.datasets import describe
 
 
@@ -26,3 +29,17 @@ def test_shipped_model_matches_its_card(data_root, preset):
     walking = average(scores)
     expected = card["evaluation"]["categories"]["walking"]["mean_rmse_deg"]
     assert walking["mean_rmse_deg"] == pytest.approx(expected, abs=0.01)
+
+
+def test_shipped_thigh_estimator_matches_its_card(data_root):
+    weights = FUSION_WEIGHTS / "thigh.pt"
+    card = json.loads(weights.with_suffix(".json").read_text())
+    assert card["sha256"] == sha256(weights) and weights.stat().st_size < 2_000_000
+    thigh = load_thigh(weights)
+    rmse = []
+    for name in ("walking_1", "walking_2"):
+        track = track_from_file(describe(data_root / f"h36m/S5/{name}.txt.xz"), "full")
+        mean_deg = thigh_series(thigh, track, 25).mean_deg
+        rmse.append(float(((mean_deg - track.knee_flexion_deg[24:]) ** 2).mean() ** 0.5))
+    expected = card["evaluation"]["categories"]["walking"]["mean_rmse_deg"]
+    assert sum(rmse) / 2 == pytest.approx(expected, abs=0.01)
