@@ -1,4 +1,5 @@
-"""The device pipeline, fed message by message, gives the offline evaluation's numbers."""
+"""The device pipeline, fed message by message, gives the offline evaluation's numbers: AEPM's
+and, with the shipped thigh estimator and variance calibration, the fused estimate's."""
 
 import numpy as np
 import pytest
@@ -8,6 +9,11 @@ from aepm.evaluate import estimate_track
 from aepm.model import AEPM
 from aepm.train import TrainSettings
 from aepm.windows import MODEL_RATE_HZ, track_from_imu
+from fusion.kalman import FusionSettings
+from fusion.offline import aepm_series, fuse_series, thigh_series
+from fusion.thigh_training import load_thigh
+from fusion.variance import load_calibrations
+from fusion.weights import default_calibrations, default_thigh_weights
 from imu_pose.datasets import describe
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
@@ -43,8 +49,12 @@ def test_live_estimates_equal_offline_evaluation(data_root):
     model = _model("legs4")
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=1)
-    offline = estimate_track(model, track_from_imu(file, "legs4", NOISE_PROFILES["mems"], seed=1), "legs4")
-    pipeline = DevicePipeline(PipelineSettings(preset="legs4"), model)
+    track = track_from_imu(file, "legs4", NOISE_PROFILES["mems"], seed=1)
+    offline = estimate_track(model, track, "legs4")
+    thigh, calibrations = load_thigh(default_thigh_weights()), load_calibrations(default_calibrations("full"))
+    thigh_raw = thigh_series(thigh, track, 25)
+    fused = fuse_series(aepm_series(offline), thigh_raw, FusionSettings(), calibrations).fused
+    pipeline = DevicePipeline(PipelineSettings(preset="legs4"), model, thigh, calibrations=calibrations)
     estimates = [e for segment, batch in _batches(suit, 7) for e in pipeline.push(segment, batch)]
     first_offline_s = suit.motion_start_s + 24 / MODEL_RATE_HZ
     live = {round(e.t * MODEL_RATE_HZ): e for e in estimates}
@@ -53,6 +63,10 @@ def test_live_estimates_equal_offline_evaluation(data_root):
         index = round(first_offline_s * MODEL_RATE_HZ) + k
         if index in live:
             assert live[index].aepm.mean_deg == pytest.approx(float(mean_deg), abs=1e-4)
+            assert live[index].thigh.mean_deg == pytest.approx(float(thigh_raw.mean_deg[k]), abs=1e-4)
+            if k >= 150:  # the live filter starts before the motion does; 3 s on, that is forgotten
+                assert live[index].angle_deg == pytest.approx(float(fused.mean_deg[k]), abs=1e-4)
+                assert live[index].var_deg2 == pytest.approx(float(fused.var_deg2[k]), rel=1e-4)
             compared += 1
     assert compared >= len(offline.mean_deg) - 2  # the stream's last frames may end with it
     assert all(e.status in ("ok", "degraded") and np.isfinite(e.angle_deg) for e in estimates)
