@@ -41,7 +41,8 @@ def main() -> int:
         "evaluation": {
             "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {report['sensors']} "
             f"--input {report['input']} --estimator thigh",
-            "variance": report["variance"],
+            # The file's name only: a report records where it lay on the machine that ran it.
+            "variance_calibration": Path(report["variance"]["calibration"] or "none").name,
             "categories": report["categories"],
             "overall": report["overall"],
         },
