@@ -22,8 +22,8 @@ from fusion.figure import plot_fusion
 from fusion.kalman import FusionSettings
 from fusion.offline import estimator_track, thigh_series
 from fusion.thigh_training import load_thigh
-from fusion.variance import SourceCalibrations, load_calibrations
-from fusion.weights import default_calibrations, default_thigh_weights
+from fusion.variance import SourceCalibrations
+from fusion.weights import calibrations_for, default_thigh_weights
 from imu_pose.broad import benchmark
 from imu_pose.broad import table as orientation_table
 from imu_pose.datasets import default_data_root, describe
@@ -34,7 +34,7 @@ from imu_pose.orientation import OrientationSettings
 from imu_pose.recording import FORMATS, load_recording
 from service.commands import add_commands
 from service.demo import run_demo
-from service.fusion_commands import add_fusion_commands
+from service.fusion_commands import add_fusion_commands, add_hold_out_flag
 
 _TRAIN_DEFAULTS = TrainSettings()
 
@@ -107,16 +107,13 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"--estimator {args.estimator} needs a sensor preset (full, sparse8 or legs4), not paper")
     weights = args.weights or default_weights(args.sensors)
     model = load_model(weights)
-    calibration_path = args.calibration or (None if args.sensors == "paper" else default_calibrations(args.sensors))
-    if args.calibration is not None and not args.calibration.is_file():
-        raise ValueError(f"{args.calibration}: no such variance calibration file")
-    if args.variance == "raw" or calibration_path is None or not calibration_path.is_file():
-        if args.variance == "calibrated" and calibration_path is not None:
+    calibration_path, calibrations = None, None
+    if args.variance == "calibrated" and args.sensors != "paper":
+        calibration_path, calibrations = calibrations_for(args.sensors, args.calibration)
+        if calibrations is None:
             print(f"kneestream: no variance calibration for {args.sensors}: the sources' own variances",
                   file=sys.stderr)  # fmt: skip
-        calibration_path, calibrations = None, SourceCalibrations()
-    else:
-        calibrations = load_calibrations(calibration_path)
+    calibrations = calibrations or SourceCalibrations()
     thigh_path = args.thigh_weights or default_thigh_weights()
     thigh = load_thigh(thigh_path) if args.estimator != "aepm" or calibration_path else None
     results, figures, nis = {}, args.figures or args.report.with_suffix(""), []
@@ -203,10 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--perturb", action=argparse.BooleanOptionalAction, default=None,
         help="IMU-like input errors (default: on for the sensor presets, off for paper)",
     )  # fmt: skip
-    fit.add_argument(
-        "--hold-out-calibration", action="store_true",
-        help="leave the calibration split's subjects (Human3.6M S11, CMU 16) out of training",
-    )  # fmt: skip
+    add_hold_out_flag(fit)
     fit.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")

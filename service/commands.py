@@ -14,8 +14,7 @@ import zenoh
 
 from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
-from fusion.variance import load_calibrations
-from fusion.weights import default_calibrations, default_thigh_weights
+from fusion.weights import calibrations_for, default_thigh_weights
 from imu_pose.datasets import describe
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
@@ -59,14 +58,11 @@ def run_serve(args: argparse.Namespace) -> int:
     model = load_model(settings.weights or default_weights(settings.sensors))
     thigh = load_thigh(settings.thigh_weights or default_thigh_weights()) if settings.thigh else None
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    calibration_path = settings.variance_calibration or default_calibrations(settings.sensors)
-    if settings.variance_calibration is None and not calibration_path.is_file():
+    _, calibrations = calibrations_for(settings.sensors, settings.variance_calibration)
+    if calibrations is None:
         logging.getLogger("kneestream.serve").warning(json.dumps(
             {"event": "no_variance_calibration", "sensors": settings.sensors, "variances": "each source's own"}
         ))  # fmt: skip
-        calibrations = None
-    else:
-        calibrations = load_calibrations(calibration_path)
     stop = _stop_on_signals()
     daemon = Daemon(settings, model, thigh, calibrations)
     try:

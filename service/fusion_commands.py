@@ -56,6 +56,15 @@ def _fit_variance(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_hold_out_flag(parser: argparse.ArgumentParser) -> None:
+    """``--hold-out-calibration``, for every command that trains a model."""
+    parser.add_argument(
+        "--hold-out-calibration",
+        action="store_true",
+        help="leave the calibration split's subjects (Human3.6M S11, CMU 16) out of training",
+    )
+
+
 def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     thigh = commands.add_parser("train-thigh", help="train the thigh-only knee estimator")
     thigh.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
@@ -64,10 +73,7 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     thigh.add_argument("--steps", type=int, default=_THIGH_DEFAULTS.steps)
     thigh.add_argument("--batch-size", type=int, default=_THIGH_DEFAULTS.batch_size)
     thigh.add_argument("--lr", type=float, default=_THIGH_DEFAULTS.lr)
-    thigh.add_argument(
-        "--hold-out-calibration", action="store_true",
-        help="leave the calibration split's subjects (Human3.6M S11, CMU 16) out of training",
-    )  # fmt: skip
+    add_hold_out_flag(thigh)
     thigh.set_defaults(run=_train_thigh)
 
     fit = commands.add_parser("fit-variance", help="recalibrate each source's variance on the validation split")
