@@ -58,11 +58,13 @@ class Calibration:
     def segment_orientations(self, sensor_wxyz: dict[str, np.ndarray], rate_hz: float) -> SegmentOrientations:
         """Segment orientations (canonical frame) from filter outputs sampled together."""
         segments = tuple(s for s in self.mounting if s in sensor_wxyz)
-        to_canonical = self.canonical_to_enu.inv()
-        quats = np.stack(
-            [(to_canonical * _rotation(sensor_wxyz[s]) * self.mounting[s].inv()).as_quat() for s in segments],
-            axis=1,
-        )
+        wxyz = np.stack([sensor_wxyz[s] for s in segments], axis=1)  # (F, S, 4)
+        mounts_inverse = Rotation.concatenate([self.mounting[s] for s in segments]).inv()
+        n_frames = wxyz.shape[0]
+        # every frame and sensor in one product: (F·S,) rotations, frame-major
+        sensors = _rotation(wxyz.reshape(-1, 4))
+        mounts = mounts_inverse[np.tile(np.arange(len(segments)), n_frames)]
+        quats = (self.canonical_to_enu.inv() * sensors * mounts).as_quat().reshape(n_frames, len(segments), 4)
         return SegmentOrientations(rate_hz, segments, quats)
 
     def frame_quats(self, sensor_wxyz: np.ndarray) -> np.ndarray:

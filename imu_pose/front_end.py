@@ -10,7 +10,7 @@ whole recordings through it (evaluation), so both give the same numbers.
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from imu_pose.calibration import Calibration, CalibrationError, CalibrationSettings, calibrate, check_still
 from imu_pose.calibration_protocol import facing_span_s as protocol_facing_span_s
@@ -64,17 +64,40 @@ class _SensorTrack:
 
     def on_grid(self, grid_s: np.ndarray) -> np.ndarray:
         """[w, x, y, z] orientations slerped onto ``grid_s`` (clipped to the samples so far)."""
-        times, wxyz = np.concatenate(self.times), np.concatenate(self.wxyz)
-        if len(times) == 1:
-            return np.repeat(wxyz, len(grid_s), axis=0)
-        rotations = Rotation.from_quat(wxyz[:, [1, 2, 3, 0]])
-        return Slerp(times, rotations)(np.clip(grid_s, times[0], times[-1])).as_quat()[:, [3, 0, 1, 2]]
+        return slerp_tracks([self], grid_s)[:, 0]
 
     def forget_before(self, t_s: float) -> None:
         """Drop the output older than the last sample before ``t_s`` (a live stream's memory)."""
         times, wxyz = np.concatenate(self.times), np.concatenate(self.wxyz)
         keep = max(int(np.searchsorted(times, t_s, side="right")) - 1, 0)
         self.times, self.wxyz = [times[keep:]], [wxyz[keep:]]
+
+
+def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray:
+    """(F, S, 4) [w, x, y, z]: each track's output slerped onto ``grid_s`` (clipped to its samples).
+
+    scipy's ``Slerp`` (the reference, ``tests/test_front_end.py``) rebuilds every interval's rotation
+    vector per call: per frame and sensor, that was most of the service's latency. Here only the
+    intervals that bracket the grid are interpolated, for all sensors in one ``Rotation`` product,
+    with ``Slerp``'s arithmetic (``q0 · exp(α log(q0⁻¹ q1))``), so the numbers are the same.
+    """
+    first, second, alpha = [], [], []
+    for track in tracks:
+        times, wxyz = np.concatenate(track.times), np.concatenate(track.wxyz)
+        t = np.clip(grid_s, times[0], times[-1])
+        if len(times) == 1:
+            index = np.zeros(len(t), int)
+            first.append(wxyz[index]), second.append(wxyz[index]), alpha.append(np.zeros(len(t)))
+            continue
+        index = np.clip(np.searchsorted(times, t) - 1, 0, len(times) - 2)  # as Slerp: [t_i, t_i+1)
+        first.append(wxyz[index]), second.append(wxyz[index + 1])
+        alpha.append((t - times[index]) / (times[index + 1] - times[index]))
+    # (S, F, 4) -> (F·S,) rotations, frame-major
+    q0 = Rotation.from_quat(np.stack(first, axis=1).reshape(-1, 4)[:, [1, 2, 3, 0]])
+    q1 = Rotation.from_quat(np.stack(second, axis=1).reshape(-1, 4)[:, [1, 2, 3, 0]])
+    step = (q0.inv() * q1).as_rotvec() * np.stack(alpha, axis=1).reshape(-1, 1)
+    xyzw = (q0 * Rotation.from_rotvec(step)).as_quat()
+    return xyzw[:, [3, 0, 1, 2]].reshape(len(grid_s), len(tracks), 4)
 
 
 class StreamingFrontEnd:
@@ -146,7 +169,8 @@ class StreamingFrontEnd:
         """Segment orientations (canonical frame) at ``frame_times_s``, once calibrated."""
         if self.calibration is None:
             raise CalibrationError("the stream has not yet passed the calibration protocol")
-        frames = {s: track.on_grid(frame_times_s) for s, track in self.sensors.items()}
+        on_grid = slerp_tracks(list(self.sensors.values()), frame_times_s)  # (F, S, 4)
+        frames = {s: on_grid[:, i] for i, s in enumerate(self.sensors)}
         frame_rate_hz = 1.0 / float(np.median(np.diff(frame_times_s))) if len(frame_times_s) > 1 else 0.0
         return self.calibration.segment_orientations(frames, frame_rate_hz)
 

@@ -84,9 +84,12 @@ def joint_tokens(orientations: SegmentOrientations, preset: Preset) -> np.ndarra
         raise KeyError(f"preset {preset.name!r} needs segment(s) the recording lacks: {', '.join(missing)}")
     tokens = np.empty((orientations.n_frames, preset.n_tokens, 3))
     tokens[:, 0] = root_token(orientations.rotation("pelvis"), orientations.rate_hz)
-    for index, (child, parent) in enumerate(preset.joints, start=1):
-        relative = orientations.rotation(parent).inv() * orientations.rotation(child)
-        tokens[:, index] = relative.as_rotvec()
+    # every joint and frame in one product: (F·J,) rotations, frame-major
+    column = {s: i for i, s in enumerate(orientations.segments)}
+    children = orientations.quats[:, [column[child] for child, _ in preset.joints]].reshape(-1, 4)
+    parents = orientations.quats[:, [column[parent] for _, parent in preset.joints]].reshape(-1, 4)
+    relative = Rotation.from_quat(parents).inv() * Rotation.from_quat(children)
+    tokens[:, 1:] = relative.as_rotvec().reshape(orientations.n_frames, len(preset.joints), 3)
     return tokens
 
 

@@ -4,15 +4,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from aepm.windows import track_from_file, track_from_imu
 from imu_pose.calibration import CalibrationError
 from imu_pose.canonical import segment_orientations
 from imu_pose.datasets import describe
-from imu_pose.front_end import StreamingFrontEnd, run_front_end
+from imu_pose.front_end import StreamingFrontEnd, _SensorTrack, run_front_end, slerp_tracks
 from imu_pose.noise import NOISE_PROFILES
-from imu_pose.orientation import OrientationFilter
+from imu_pose.orientation import OrientationFilter, OrientationSettings
 from imu_pose.presets import PRESETS, joint_tokens
 from imu_pose.recording import load_recording
 from imu_pose.resample import resample
@@ -156,3 +156,25 @@ def test_an_imu_track_scores_against_the_mocap_knee(data_root):
     np.testing.assert_allclose(imu.knee_flexion_deg, mocap.knee_flexion_deg)
     sternum = (Rotation.from_rotvec(imu.tokens[:, 1]).inv() * Rotation.from_rotvec(mocap.tokens[:, 1])).magnitude()
     assert 0.0 < np.degrees(np.sqrt(np.mean(sternum**2))) < 5.0  # the sternum token: IMU, not a copy
+
+
+def test_slerp_of_the_tracks_equals_scipys_slerp():
+    """The vectorised interpolation of the live path against scipy's ``Slerp``, the reference."""
+    rng = np.random.default_rng(3)
+    tracks = []
+    for n in (1, 2, 40):
+        track = _SensorTrack("pelvis", 100.0, False, OrientationSettings())
+        times = np.sort(rng.uniform(0.0, 1.0, n))
+        track.times, track.wxyz = [times], [Rotation.random(n, random_state=n).as_quat()[:, [3, 0, 1, 2]]]
+        tracks.append(track)
+    grid_s = np.concatenate([np.linspace(-0.1, 1.1, 50), tracks[2].times[0][[0, 5, -1]]])
+    mine = slerp_tracks(tracks, grid_s)
+    for index, track in enumerate(tracks):
+        times, wxyz = track.times[0], track.wxyz[0]
+        if len(times) == 1:
+            reference = np.repeat(wxyz, len(grid_s), axis=0)
+        else:
+            slerp = Slerp(times, Rotation.from_quat(wxyz[:, [1, 2, 3, 0]]))
+            reference = slerp(np.clip(grid_s, times[0], times[-1])).as_quat()[:, [3, 0, 1, 2]]
+        same_sign = np.sign(np.sum(mine[:, index] * reference, axis=1, keepdims=True))
+        np.testing.assert_allclose(mine[:, index] * same_sign, reference, atol=1e-12)
