@@ -49,8 +49,8 @@ def _client_session(args: argparse.Namespace) -> zenoh.Session:
 
 def run_serve(args: argparse.Namespace) -> int:
     settings = load_settings(
-        args.config, device=args.device, sensors=args.sensors, weights=args.weights, mode=args.mode,
-        listen=args.listen, connect=args.connect,
+        args.config, device=args.device, devices=args.devices, sensors=args.sensors, weights=args.weights,
+        mode=args.mode, listen=args.listen, connect=args.connect,
     )  # fmt: skip
     # One window per frame: intra-op threads only add synchronisation, and spin against the
     # filters and Zenoh's threads on a small machine (several times slower on 2 cores).
@@ -124,6 +124,7 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     serve = commands.add_parser("serve", help="the daemon: IMU streams in, knee estimates out (Zenoh)")
     serve.add_argument("--config", type=Path, help="a TOML file of settings (service/settings.py)")
     serve.add_argument("--device")
+    serve.add_argument("--devices", type=lambda text: text.split(","), help='several devices, "a,b,c", or "*" (any)')
     serve.add_argument("--sensors", choices=("full", "sparse8", "legs4"))
     serve.add_argument("--weights", type=Path)
     serve.add_argument("--mode", choices=("peer", "client"))

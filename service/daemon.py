@@ -1,20 +1,30 @@
-"""``kneestream serve``: one device's IMU streams from Zenoh in, knee estimates out.
+"""``kneestream serve``: devices' IMU streams from Zenoh in, knee estimates out.
 
-Zenoh delivers messages on its own threads; the callbacks only queue them with their time of
-receipt, and one worker thread validates and processes them in arrival order (the filters and the
-model keep state). Every rejected message is counted by reason and logged, and never reaches the
-output. The protocol's clock starts at the first accepted sample; a calibration refused (someone
-moved) is counted and restarts the protocol at the next message, as a query on
-``kneestream/<device>/calibrate`` does.
+Zenoh delivers messages on its own threads; the callbacks only put them in a bounded inbox with
+their time of arrival (a payload over the size limit is counted and not even read), and one worker
+thread validates and processes them in arrival order (the filters and the model keep state).
+Every rejected message is counted by reason, per device, and logged (rate-limited), and never
+reaches the output. Each pass of the worker runs AEPM once on the windows of every device whose
+frames completed, then publishes their estimates.
+
+A device's sensor clock is the one most of its sensors agree on (``service.sensor_clock``): a
+pipeline starts on it, with the calibration protocol; a batch off it is refused (``out_of_order``,
+``future``), and if most sensors move to a new clock together (a restarted sensor hub or replay),
+the pipeline starts again on that one. A calibration refused (someone moved) is counted and the
+protocol restarts with the next messages, as a query on ``kneestream/<device>/calibrate`` does.
+A device that was estimating and sends nothing for ``input_timeout_s`` gets ``no_input`` messages
+at 10 Hz until it sends again.
 """
 
 import json
 import logging
-import queue
+import re
 import threading
 import time
 from collections import Counter
+from dataclasses import dataclass, field
 
+import numpy as np
 import zenoh
 
 from aepm.model import AEPM
@@ -22,13 +32,44 @@ from aepm.serving import WindowEstimator
 from fusion.thigh import ThighRegressor
 from fusion.variance import SourceCalibrations
 from imu_pose.calibration import CalibrationError
-from service.messages import KneeEstimate, parse_imu_batch
-from service.pipeline import DevicePipeline, PipelineSettings
-from service.settings import ServeSettings
+from imu_pose.presets import PRESETS
+from imu_pose.segments import SEGMENTS
+from service.inbox import Inbound, Inbox
+from service.messages import ImuBatch, KneeEstimate, parse_imu_batch
+from service.pipeline import DevicePipeline, PendingFrame, PipelineSettings
+from service.sensor_clock import SensorClockWatch
+from service.settings import DEVICE_NAME, ServeSettings
 from service.zenoh_session import open_session
 
 log = logging.getLogger("kneestream.serve")
 CALIBRATING_EVERY_S = 0.1  # sensor time between "calibrating" messages
+NO_INPUT_EVERY_S = 0.1  # wall time between "no_input" messages
+MEANINGLESS_VAR_DEG2 = 1.0e4  # the variance of a message whose angle means nothing
+MAX_AHEAD_S = 1.0  # a batch further ahead of the device's other sensors is refused as "future"
+START_SPAN_S = 0.1  # the sensors' agreement that starts a device's clock ...
+RESTART_SPAN_S = 0.5  # ... and that moves a running device to a new one
+MAX_MESSAGES_PER_PASS = 256  # bounds how long a frame waits for the messages drained with it
+LOG_EVERY_S = 1.0  # at most one log line per rejection reason and device per second
+
+
+@dataclass
+class DeviceState:
+    name: str
+    clock: SensorClockWatch
+    pipeline: DevicePipeline | None = None
+    counters: Counter[str] = field(default_factory=Counter)
+    last_calibrating_t_s: float = -float("inf")
+    last_no_input_s: float = -float("inf")
+    last_estimate: KneeEstimate | None = None
+    logged_s: dict[str, float] = field(default_factory=dict)
+
+    def state(self, quiet: bool) -> str:
+        """``no_input``, ``calibrating``, or the status of the latest estimate (``estimating`` before one)."""
+        if self.pipeline is None or quiet:
+            return "no_input"
+        if self.pipeline.front.calibration is None:
+            return "calibrating"
+        return "estimating" if self.last_estimate is None else self.last_estimate.status
 
 
 class Daemon:
@@ -40,98 +81,242 @@ class Daemon:
         calibrations: SourceCalibrations | None = None,
     ) -> None:
         self.settings, self.model, self.thigh, self.calibrations = settings, model, thigh, calibrations
-        self.estimator = WindowEstimator(model)  # built once: a new calibration reuses it
-        self.prefix = f"kneestream/{settings.device}"
-        self.counters: Counter[str] = Counter()
-        self.pipeline: DevicePipeline | None = None
-        self.last_calibrating_t_s = -float("inf")
-        self._queue: queue.Queue[tuple[str, bytes, float] | None] = queue.Queue()
+        self.preset = PRESETS[settings.sensors]
+        self.any_device = settings.served == ["*"]
+        served = settings.max_devices if self.any_device else len(settings.served)
+        self.estimator = WindowEstimator(model, served)  # built once: new calibrations reuse it
+        self.devices: dict[str, DeviceState] = {}
+        self._lock = threading.Lock()  # the worker's state, against status queries
+        self.counters: Counter[str] = Counter()  # of messages no device may own
+        self._inbox = Inbox(settings.max_queued_messages)
         self._worker = threading.Thread(target=self._work, name="kneestream-worker", daemon=True)
-        self.session = open_session(settings.mode, settings.listen, settings.connect)
-        self._publisher = self.session.declare_publisher(f"{self.prefix}/knee/estimate")
-        self._subscriber = self.session.declare_subscriber(f"{self.prefix}/imu/*", self._on_sample)
-        self._queryable = self.session.declare_queryable(f"{self.prefix}/status", self._on_status)
-        self._calibrate = self.session.declare_queryable(f"{self.prefix}/calibrate", self._on_calibrate)
-        self._token = self.session.liveliness().declare_token(f"{self.prefix}/alive")
+        self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config)
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        if not self.any_device:
+            for name in settings.served:
+                self._device(name)
+        keys = ["*"] if self.any_device else settings.served
+        self._entities: list = []
+        for key in keys:
+            self._entities += [
+                self.session.declare_subscriber(f"kneestream/{key}/imu/**", self._on_sample),
+                self.session.declare_queryable(f"kneestream/{key}/status", self._on_status),
+                self.session.declare_queryable(f"kneestream/{key}/calibrate", self._on_calibrate),
+            ]
+            if key != "*":
+                self._entities.append(self.session.liveliness().declare_token(f"kneestream/{key}/alive"))
         self._worker.start()
-        started = {"event": "serving", "device": settings.device, "sensors": settings.sensors,
+        started = {"event": "serving", "devices": settings.served, "sensors": settings.sensors,
                    "mode": settings.mode, "listen": settings.listen, "connect": settings.connect}  # fmt: skip
         log.info(json.dumps(started))
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:  # on a Zenoh thread
-        segment = str(sample.key_expr).rsplit("/", 1)[-1]
-        self._queue.put((segment, sample.payload.to_bytes(), time.perf_counter()))
+    # --- Zenoh's threads: queue and answer, nothing else -----------------------------------------
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        received_s = time.perf_counter()
+        _, device, _, segment = str(sample.key_expr).split("/", 3)  # kneestream/<device>/imu/<segment>
+        if len(sample.payload) > self.settings.max_payload_bytes:
+            self._inbox.put(Inbound("oversized", device, segment, b"", received_s))
+        else:
+            self._inbox.put(Inbound("imu", device, segment, sample.payload.to_bytes(), received_s))
 
     def _on_status(self, query: zenoh.Query) -> None:
-        query.reply(f"{self.prefix}/status", json.dumps(self.status()))
+        device = str(query.key_expr).split("/")[1]
+        query.reply(f"kneestream/{device}/status", json.dumps(self.status(device)))
 
     def _on_calibrate(self, query: zenoh.Query) -> None:
         """A new calibration from the next still T-pose: the protocol restarts at the next message."""
-        self._queue.put(("", b"", -1.0))  # in order with the samples before it
-        query.reply(f"{self.prefix}/calibrate", json.dumps({"v": 1, "calibration": "restarting"}))
+        device = str(query.key_expr).split("/")[1]
+        self._inbox.put(Inbound("calibrate", device, "", b"", time.perf_counter()))  # in order with the samples
+        query.reply(f"kneestream/{device}/calibrate", json.dumps({"v": 1, "calibration": "restarting"}))
 
-    def status(self) -> dict:
-        calibrated = self.pipeline is not None and self.pipeline.front.calibration is not None
+    def status(self, device: str | None = None) -> dict:
+        """A device's status (the first served by default); a device not (yet) seen has no input."""
+        with self._lock:  # the worker changes what is read here
+            name = device or next(iter(self.devices), self.settings.served[0])
+            state = self.devices.get(name)
+            counters = dict(state.counters) if state else {}
+            device_state = state.state(self._quiet(name)) if state else "no_input"
+            skipped = state.pipeline.frames_skipped if state and state.pipeline else 0
+        if dropped := self._inbox.dropped_of(name):
+            counters["dropped_overload"] = dropped
         return {
-            "v": 1, "device": self.settings.device, "sensors": self.settings.sensors,
-            "state": "estimating" if calibrated else ("calibrating" if self.pipeline else "no_input"),
-            "counters": dict(self.counters), "queued": self._queue.qsize(),
-            "model": self.model.config.as_dict(), "thigh": self.thigh is not None,
-            "variance_calibrated": self.calibrations is not None,
+            "v": 1, "device": name, "sensors": self.settings.sensors, "state": device_state,
+            "counters": counters, "queued": len(self._inbox), "model": self.model.config.as_dict(),
+            "thigh": self.thigh is not None, "variance_calibrated": self.calibrations is not None,
+            "frames_skipped": skipped,
         }  # fmt: skip
 
-    def _reject(self, reason: str, detail: str) -> None:
-        self.counters[f"rejected_{reason}"] += 1
-        log.warning(json.dumps({"event": "rejected", "reason": reason, "detail": detail}))
+    # --- the worker --------------------------------------------------------------------------------
+
+    def _device(self, name: str) -> DeviceState | None:
+        if name not in self.devices:
+            if len(self.devices) >= self.settings.max_devices or not _is_device_name(name):
+                return None
+            self.devices[name] = DeviceState(name, SensorClockWatch(self.preset.segments, START_SPAN_S))
+            self._publishers[name] = self.session.declare_publisher(f"kneestream/{name}/knee/estimate")
+        return self.devices[name]
+
+    def _reject(self, device: DeviceState | None, reason: str, detail: str) -> None:
+        counters = device.counters if device else self.counters
+        counters[f"rejected_{reason}"] += 1
+        logged = device.logged_s if device else {}
+        now = time.monotonic()
+        if now - logged.get(reason, -LOG_EVERY_S) >= LOG_EVERY_S:  # a flood must not flood the log
+            logged[reason] = now
+            name = device.name if device else None
+            log.warning(json.dumps({"event": "rejected", "device": name, "reason": reason, "detail": detail[:200]}))
 
     def _work(self) -> None:
-        while (item := self._queue.get()) is not None:
-            segment, payload, received_s = item
-            if received_s < 0:  # a calibration query
-                self.pipeline = None
-                self.counters["calibrations_requested"] += 1
-                continue
-            try:
-                batch = parse_imu_batch(payload)
-            except ValueError as error:
-                self._reject(str(error).split(":", 1)[0], str(error))
-                continue
-            if self.pipeline is None:
-                config = self.settings
-                # The protocol's clock: the first sample's time on the sample grid (jitter aside,
-                # every sensor's first sample then falls on the same instant).
-                start_s = round(batch.t[0] * config.imu_rate_hz) / config.imu_rate_hz
-                start = PipelineSettings(config.sensors, config.imu_rate_hz, start_s, config.use_mag)
-                self.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator, self.calibrations)
-            try:
-                estimates = self.pipeline.push(segment, batch)
-            except ValueError as error:
-                self._reject(str(error).split(":", 1)[0], str(error))
-                continue
-            except CalibrationError as error:
-                self._reject("calibration_refused", str(error))
-                self.pipeline = None  # the protocol starts again with the next message
-                continue
-            self.counters["accepted"] += 1
-            if not estimates and self.pipeline.front.calibration is None:
-                self._publish_calibrating(batch.t[-1], received_s)
-            for estimate in estimates:
-                self._publisher.put(estimate.model_dump_json())
-                self.counters["published"] += 1
+        while not self._inbox.closed:
+            items = self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS)
+            with self._lock:
+                pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
+                for item in items:
+                    pending += self._accept(item)
+                self._estimate(pending)
+                self._watch_inputs()
 
-    def _publish_calibrating(self, t_s: float, received_s: float) -> None:
-        if t_s - self.last_calibrating_t_s < CALIBRATING_EVERY_S:
+    def _accept(self, item: Inbound) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:
+        device = self._device(item.device)
+        if device is None:
+            detail = f"{item.device!r}: no device name, or beyond {self.settings.max_devices} devices"
+            self._reject(None, "unknown_device", detail)
+            return []
+        if item.kind == "calibrate":
+            device.pipeline, device.last_estimate = None, None
+            device.clock = SensorClockWatch(self.preset.segments, START_SPAN_S)
+            device.counters["calibrations_requested"] += 1
+            return []
+        if item.kind == "oversized":
+            self._reject(device, "oversized", f"over {self.settings.max_payload_bytes} bytes")
+            return []
+        if item.segment not in SEGMENTS:
+            self._reject(device, "unknown_segment", f"{item.segment!r} is no body segment")
+            return []
+        if item.segment not in self.preset.segments:
+            device.counters["ignored_unused_segment"] += 1  # a sensor this preset does without
+            return []
+        try:
+            batch = parse_imu_batch(item.payload)
+        except ValueError as error:
+            self._reject(device, str(error).split(":", 1)[0], str(error))
+            return []
+        if device.pipeline is None:  # no clock yet: what the sensors do not agree on is dropped
+            watch, discarded = device.clock, device.clock.discarded
+            batches = watch.offer(item.segment, batch)
+            if watch.discarded > discarded:
+                device.counters["rejected_off_clock"] += watch.discarded - discarded
+            return self._on_new_clock(device, batches, item.received_s)
+        if (reason := self._off_clock(device.pipeline, item.segment, batch)) is not None:
+            self._reject(device, reason, f"{item.segment} batch at {batch.t[0]} s")
+            return self._on_new_clock(device, device.clock.offer(item.segment, batch), item.received_s)
+        return self._advance(device, item.segment, batch, item.received_s)
+
+    def _off_clock(self, pipeline: DevicePipeline, segment: str, batch: ImuBatch) -> str | None:
+        if batch.t[0] <= pipeline.last_t_s[segment]:
+            return "out_of_order"  # a duplicate, or older than the sensor's newest sample
+        others = [t for s, t in pipeline.last_t_s.items() if s != segment and t > -float("inf")]
+        if others and batch.t[-1] > max(others) + MAX_AHEAD_S:
+            return "future"
+        return None
+
+    def _on_new_clock(self, device: DeviceState, batches: list[tuple[str, ImuBatch]] | None,
+                      received_s: float) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:  # fmt: skip
+        if batches is None:
+            return []
+        if device.pipeline is not None:
+            device.counters["clock_restarts"] += 1
+            log.warning(json.dumps({"event": "clock_restart", "device": device.name, "t": batches[0][1].t[0]}))
+        config = self.settings
+        # The protocol's clock: the first sample's time on the sample grid (jitter aside, every
+        # sensor's first sample then falls on the same instant).
+        start_s = round(batches[0][1].t[0] * config.imu_rate_hz) / config.imu_rate_hz
+        start = PipelineSettings(config.sensors, config.imu_rate_hz, start_s, config.use_mag)
+        device.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator, self.calibrations)
+        device.last_estimate = None
+        device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S)
+        pending = []
+        for segment, batch in batches:
+            pending += self._advance(device, segment, batch, received_s)
+        return pending
+
+    def _advance(self, device: DeviceState, segment: str, batch: ImuBatch,
+                 received_s: float) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:  # fmt: skip
+        pipeline = device.pipeline
+        assert pipeline is not None
+        try:
+            frames = pipeline.advance(segment, batch, received_s)
+        except ValueError as error:
+            self._reject(device, str(error).split(":", 1)[0], str(error))
+            return []
+        except CalibrationError as error:
+            self._reject(device, "calibration_refused", str(error))
+            device.pipeline = None  # the protocol starts again with the next messages
+            device.clock = SensorClockWatch(self.preset.segments, START_SPAN_S)
+            return []
+        device.counters["accepted"] += 1
+        if not frames and pipeline.front.calibration is None:
+            self._publish_calibrating(device, batch.t[-1], received_s)
+        return [(device, pipeline, frame) for frame in frames]
+
+    def _estimate(self, pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]]) -> None:
+        """AEPM once on every window of the pass, then each frame's fusion and publication in order."""
+        windows = [frame.window for _, _, frame in pending if frame.window is not None]
+        samples = iter(self.estimator.batch(np.stack(windows)) if windows else ())
+        for device, pipeline, frame in pending:
+            estimate = pipeline.finish(frame, None if frame.window is None else next(samples))
+            if estimate is not None and pipeline is device.pipeline:
+                self._publishers[device.name].put(estimate.model_dump_json())
+                device.counters["published"] += 1
+                device.last_estimate = estimate
+
+    def _watch_inputs(self) -> None:
+        """``no_input`` for a device that was estimating and has gone quiet (wall time)."""
+        now = time.perf_counter()
+        for device in self.devices.values():
+            last = device.last_estimate
+            if last is None or not self._quiet(device.name):
+                continue
+            if now - device.last_no_input_s >= NO_INPUT_EVERY_S:
+                device.last_no_input_s = now
+                message = KneeEstimate(t=last.t, angle_deg=last.angle_deg, var_deg2=MEANINGLESS_VAR_DEG2, aepm=None,
+                                       thigh=None, status="no_input", latency_ms=0.0)  # fmt: skip
+                self._publishers[device.name].put(message.model_dump_json())
+                device.counters["published_no_input"] += 1
+                if last.status != "no_input":
+                    device.last_estimate = message
+
+    def _quiet(self, device: str) -> bool:
+        """Whether nothing has arrived for the device (or been queued) for ``input_timeout_s``."""
+        return time.perf_counter() - self._inbox.last_arrival_s(device) > self.settings.input_timeout_s
+
+    def _publish_calibrating(self, device: DeviceState, t_s: float, received_s: float) -> None:
+        if t_s - device.last_calibrating_t_s < CALIBRATING_EVERY_S:
             return
-        self.last_calibrating_t_s = t_s
-        message = KneeEstimate(t=t_s, angle_deg=0.0, var_deg2=1.0e4, aepm=None, thigh=None, status="calibrating",
-                               latency_ms=(time.perf_counter() - received_s) * 1e3)  # fmt: skip
-        self._publisher.put(message.model_dump_json())
+        device.last_calibrating_t_s = t_s
+        message = KneeEstimate(t=t_s, angle_deg=0.0, var_deg2=MEANINGLESS_VAR_DEG2, aepm=None, thigh=None,
+                               status="calibrating", latency_ms=(time.perf_counter() - received_s) * 1e3)  # fmt: skip
+        self._publishers[device.name].put(message.model_dump_json())
 
     def close(self) -> None:
         """Finish the queued messages, then undeclare everything and close the session."""
-        self._queue.put(None)
+        self._inbox.close()
         self._worker.join(timeout=5.0)
-        for entity in (self._token, self._calibrate, self._queryable, self._subscriber, self._publisher):
+        for entity in (*self._entities, *self._publishers.values()):
             entity.undeclare()
         self.session.close()
-        log.info(json.dumps({"event": "stopped", "counters": dict(self.counters)}))
+        log.info(json.dumps({"event": "stopped", "counters": self.all_counters()}))
+
+    def all_counters(self) -> dict[str, int]:
+        """Every device's counters and the daemon's own, summed."""
+        with self._lock:
+            total = Counter(self.counters)
+            for device in self.devices.values():
+                total.update(device.counters)
+        total["dropped_overload"] = sum(self._inbox.dropped.values())
+        return {k: v for k, v in total.items() if v}
+
+
+def _is_device_name(name: str) -> bool:
+    return re.fullmatch(DEVICE_NAME, name) is not None

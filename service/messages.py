@@ -4,7 +4,9 @@ Incoming IMU batches are validated strictly: version, shapes, finite numbers, ti
 increasing, and physical plausibility: a body-worn IMU's full-scale ranges, ±2000 deg/s and ±16 g
 per axis (a saturated reading sits at the range; beyond it, with 1 % of slack, it cannot come
 from such a device). A batch that fails is rejected as a whole with a one-line reason, which the
-service counts by kind.
+service counts by kind: ``not_json``, ``not_finite`` (NaN or infinity), ``implausible`` (beyond
+the sensors' ranges), ``time_not_increasing``, ``too_many_samples`` and ``invalid`` (any other
+type or shape).
 """
 
 import math
@@ -12,12 +14,14 @@ from itertools import pairwise
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
 MAX_GYR_RAD_S = 1.01 * math.radians(2000.0)
 MAX_ACC_M_S2 = 1.01 * 16 * 9.81
 MAX_SAMPLES_PER_BATCH = 1000
 
 Vector = tuple[float, float, float]
+REJECTION_KINDS = ("not_json", "not_finite", "implausible", "time_not_increasing", "too_many_samples", "invalid")
 
 
 class ImuBatch(BaseModel):
@@ -35,18 +39,20 @@ class ImuBatch(BaseModel):
     @classmethod
     def _times(cls, t: list[float]) -> list[float]:
         if not 1 <= len(t) <= MAX_SAMPLES_PER_BATCH:
-            raise ValueError(f"a batch has 1 to {MAX_SAMPLES_PER_BATCH} samples, not {len(t)}")
+            raise PydanticCustomError(
+                "too_many_samples", f"a batch has 1 to {MAX_SAMPLES_PER_BATCH} samples, not {len(t)}"
+            )
         if not all(math.isfinite(x) for x in t):
-            raise ValueError("time stamps must be finite")
+            raise PydanticCustomError("not_finite", "time stamps must be finite")
         if any(b <= a for a, b in pairwise(t)):
-            raise ValueError("time stamps must increase strictly")
+            raise PydanticCustomError("time_not_increasing", "time stamps must increase strictly")
         return t
 
     @field_validator("gyr", "acc", "mag")
     @classmethod
     def _finite(cls, rows: list[Vector] | None) -> list[Vector] | None:
         if rows is not None and not all(math.isfinite(x) for row in rows for x in row):
-            raise ValueError("samples must be finite numbers")
+            raise PydanticCustomError("not_finite", "samples must be finite numbers")
         return rows
 
     @model_validator(mode="after")
@@ -55,9 +61,9 @@ class ImuBatch(BaseModel):
         if len(self.gyr) != n or len(self.acc) != n or (self.mag is not None and len(self.mag) != n):
             raise ValueError(f"gyr, acc and mag must have one row per time stamp ({n})")
         if any(abs(x) > MAX_GYR_RAD_S for row in self.gyr for x in row):
-            raise ValueError("gyroscope reading beyond 2000 deg/s: implausible")
+            raise PydanticCustomError("implausible", "gyroscope reading beyond 2000 deg/s")
         if any(abs(x) > MAX_ACC_M_S2 for row in self.acc for x in row):
-            raise ValueError("accelerometer reading beyond 16 g: implausible")
+            raise PydanticCustomError("implausible", "accelerometer reading beyond 16 g")
         return self
 
 
@@ -68,7 +74,8 @@ def parse_imu_batch(payload: bytes) -> ImuBatch:
     except ValidationError as error:
         first = error.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "message"
-        kind = "not_json" if first["type"] == "json_invalid" else "invalid"
+        kind = "not_json" if first["type"] == "json_invalid" else first["type"]
+        kind = kind if kind in REJECTION_KINDS else "invalid"
         raise ValueError(f"{kind}: {where}: {first['msg']}") from None
 
 

@@ -10,7 +10,14 @@ evaluation (``kneestream evaluate --input imu``).
 A sensor that falls ``sensor_timeout_s`` behind the newest is silent: frames go on without it.
 AEPM needs every sensor of its preset at both a frame and the frame before (for the rates), and
 then 25 such frames in a row; the thigh estimator needs the right thigh alike. A source that
-cannot run gives no estimate, and the fusion says ``degraded`` or ``no_input``.
+cannot run gives no estimate, and the fusion says ``degraded`` or ``no_input``. After a silence of
+every sensor (a network outage, say), frames more than ``max_catch_up_s`` old are skipped rather
+than published late.
+
+The daemon serves several devices with one forward pass: :meth:`DevicePipeline.advance` returns the
+frames a batch completes, with AEPM's window; the daemon runs the model on the windows of every
+device together and hands each frame its samples in :meth:`DevicePipeline.finish`.
+:meth:`DevicePipeline.push` does both for one device.
 """
 
 import math
@@ -42,6 +49,17 @@ class PipelineSettings:
     protocol_start_s: float = 0.0  # sensor time at which the calibration protocol begins
     use_mag: bool = True
     sensor_timeout_s: float = 0.2  # sensor time behind the newest sample after which a sensor is silent
+    max_catch_up_s: float = 0.5  # frames older than this behind the sensors are skipped, not published
+
+
+@dataclass(frozen=True)
+class PendingFrame:
+    """A model frame whose inputs are complete, waiting for AEPM's samples."""
+
+    t_s: float
+    window: np.ndarray | None  # (F, T, C) AEPM's input; None when a sensor of the preset is silent
+    thigh: RawEstimate | None
+    received_s: float  # arrival (perf_counter) of the message that completed the frame
 
 
 class DevicePipeline:
@@ -73,14 +91,20 @@ class DevicePipeline:
         self.next_frame = 0  # index on the model-rate grid
         self.last_t_s = dict.fromkeys(self.preset.segments, -math.inf)
         self.publishing = False  # from the first estimate on, every frame is published
+        self.frames_skipped = 0
 
     def frame_time_s(self, index: int) -> float:
         return self.settings.protocol_start_s + index / MODEL_RATE_HZ
 
-    def push(self, segment: str, batch: ImuBatch) -> list[KneeEstimate]:
-        """One sensor's batch; returns the estimates of the frames it completes. A segment the
+    def push(self, segment: str, batch: ImuBatch, received_s: float | None = None) -> list[KneeEstimate]:
+        """One sensor's batch; returns the estimates of the frames it completes."""
+        frames = self.advance(segment, batch, time.perf_counter() if received_s is None else received_s)
+        estimates = (self.finish(f, None if f.window is None else self.estimator(f.window)) for f in frames)
+        return [e for e in estimates if e is not None]
+
+    def advance(self, segment: str, batch: ImuBatch, received_s: float) -> list[PendingFrame]:
+        """One sensor's batch into the front end; returns the frames it completes. A segment the
         preset does not use is ignored; a batch older than its sensor's newest sample is refused."""
-        received_s = time.perf_counter()
         if segment not in self.last_t_s:
             return []
         if batch.t[0] <= self.last_t_s[segment]:
@@ -97,13 +121,18 @@ class DevicePipeline:
             self.next_frame = math.ceil((self.front.facing_grid_s[-1] - self.settings.protocol_start_s) * MODEL_RATE_HZ)
         newest = max(self.last_t_s.values())
         sounding = min(t for t in self.last_t_s.values() if t >= newest - self.settings.sensor_timeout_s)
-        estimates = []
+        oldest_wanted = math.ceil((sounding - self.settings.max_catch_up_s - self.settings.protocol_start_s)
+                                  * MODEL_RATE_HZ)  # fmt: skip
+        if oldest_wanted > self.next_frame:  # every sensor was silent: skip to the present
+            self.frames_skipped += oldest_wanted - self.next_frame
+            self.next_frame = oldest_wanted
+        frames = []
         while self.frame_time_s(self.next_frame) <= sounding:
-            estimates.extend(self._frame(self.next_frame, received_s))
+            frames.append(self._frame(self.next_frame, received_s))
             self.next_frame += 1
-        return estimates
+        return frames
 
-    def _frame(self, index: int, received_s: float) -> list[KneeEstimate]:
+    def _frame(self, index: int, received_s: float) -> PendingFrame:
         t_s = self.frame_time_s(index)
         times = np.array([self.frame_time_s(index - 1), t_s])  # the frame before gives the rates
         before, now = self.front.present(times[0]), self.front.present(t_s)
@@ -114,16 +143,12 @@ class DevicePipeline:
         orientations = SegmentOrientations(
             MODEL_RATE_HZ, (*front.segments, "r_shank"), np.concatenate([front.quats, shank], axis=1)
         )
-        aepm = thigh = None
         if all(present.values()):
             self.window.append(joint_tokens(orientations, self.preset)[-1].astype(np.float32))
         else:
             self.window.clear()  # a window of stale frames is no window: 25 fresh ones again
-        if len(self.window) == self.window.maxlen:
-            samples = self.estimator(np.stack(self.window))  # (N, 3) knee-token samples
-            flexion = flexion_from_knee_token(samples, self.settings.preset)
-            mean = float(flexion_from_knee_token(samples.mean(axis=0, keepdims=True), self.settings.preset)[0])
-            aepm = RawEstimate(mean, max(float(flexion.std()), MIN_STD_DEG) ** 2)
+        window = np.stack(self.window) if len(self.window) == self.window.maxlen else None
+        thigh = None
         if self.thigh is not None:
             if present["r_thigh"]:
                 self.thigh_window.append(thigh_features(orientations.rotation("r_thigh"), MODEL_RATE_HZ)[-1])
@@ -131,18 +156,26 @@ class DevicePipeline:
                 self.thigh_window.clear()
             if len(self.thigh_window) == self.thigh_window.maxlen:
                 thigh = RawEstimate(*self.thigh.estimate_window(np.stack(self.thigh_window)))
-        if aepm is None and thigh is None and not self.publishing:
-            return []
+        return PendingFrame(t_s, window, thigh, received_s)
+
+    def finish(self, frame: PendingFrame, samples: np.ndarray | None) -> KneeEstimate | None:
+        """The frame's estimate from AEPM's (N, C) knee-token samples (None without a window);
+        None before the first frame with an estimate from either source."""
+        aepm = None
+        if samples is not None:
+            flexion = flexion_from_knee_token(samples, self.settings.preset)
+            mean = float(flexion_from_knee_token(samples.mean(axis=0, keepdims=True), self.settings.preset)[0])
+            aepm = RawEstimate(mean, max(float(flexion.std()), MIN_STD_DEG) ** 2)
+        if aepm is None and frame.thigh is None and not self.publishing:
+            return None
         self.publishing = True
-        step = self.fusion.step(t_s, aepm, thigh)
+        step = self.fusion.step(frame.t_s, aepm, frame.thigh)
         fused = step.fused
-        return [
-            KneeEstimate(
-                t=t_s, angle_deg=fused.angle_deg, var_deg2=fused.var_deg2, aepm=_message(step.aepm),
-                thigh=_message(step.thigh), status=fused.status,
-                latency_ms=(time.perf_counter() - received_s) * 1e3,
-            )
-        ]  # fmt: skip
+        return KneeEstimate(
+            t=frame.t_s, angle_deg=fused.angle_deg, var_deg2=fused.var_deg2, aepm=_message(step.aepm),
+            thigh=_message(step.thigh), status=fused.status,
+            latency_ms=(time.perf_counter() - frame.received_s) * 1e3,
+        )  # fmt: skip
 
 
 def _message(estimate: RawEstimate | None) -> SourceEstimate | None:

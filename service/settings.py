@@ -5,6 +5,7 @@ Defaults keep every byte on this machine: Zenoh in peer mode, listening on loopb
 scouting off (it would send packets to the network), no endpoints to connect to.
 """
 
+import re
 from pathlib import Path
 from typing import Literal
 
@@ -12,12 +13,15 @@ from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict, TomlConfigSettingsSource
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+DEVICE_NAME = r"^[A-Za-z0-9_-]{1,64}$"
 
 
 class ServeSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="KNEESTREAM_", extra="forbid")
 
-    device: str = Field("demo", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    device: str = Field("demo", pattern=DEVICE_NAME)
+    devices: list[str] = Field(default_factory=list)  # several devices, or ["*"] (any); over `device`
+    max_devices: int = Field(16, ge=1, le=256)  # devices served at most with "*"
     sensors: Literal["full", "sparse8", "legs4"] = "full"
     weights: Path | None = None  # default: the shipped model of the preset
     thigh: bool = True  # fuse the thigh-only estimator with AEPM
@@ -28,6 +32,27 @@ class ServeSettings(BaseSettings):
     listen: list[str] = Field(default_factory=lambda: [DEFAULT_LISTEN])
     connect: list[str] = Field(default_factory=list)
     use_mag: bool = True
+    max_queued_messages: int = Field(20_000, ge=100, le=1_000_000)  # beyond: the oldest are dropped
+    max_payload_bytes: int = Field(262_144, ge=1024, le=16_777_216)  # larger messages are refused unread
+    input_timeout_s: float = Field(0.3, gt=0.0, le=60.0)  # no message for this long (wall time): no_input
+    zenoh_config: Path | None = None  # a Zenoh JSON5 file (TLS, access control, ...) beneath these settings
+
+    @field_validator("devices")
+    @classmethod
+    def _devices(cls, devices: list[str]) -> list[str]:
+        if "*" in devices and len(devices) > 1:
+            raise ValueError('"*" (any device) stands alone')
+        for name in devices:
+            if name != "*" and not re.fullmatch(DEVICE_NAME, name):
+                raise ValueError(f"{name!r} is no device name (letters, digits, _ and -, up to 64)")
+        if len(set(devices)) != len(devices):
+            raise ValueError("a device is listed twice")
+        return devices
+
+    @property
+    def served(self) -> list[str]:
+        """The devices served: ``devices``, else ``device``; ["*"] for any."""
+        return self.devices or [self.device]
 
     @field_validator("listen", "connect")
     @classmethod

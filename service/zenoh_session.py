@@ -2,6 +2,7 @@
 explicit listen and connect endpoints (loopback unless configured otherwise)."""
 
 import json
+from pathlib import Path
 
 import zenoh
 
@@ -11,9 +12,16 @@ import zenoh
 EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"
 
 
-def open_session(mode: str, listen: list[str], connect: list[str]) -> zenoh.Session:
-    """A Zenoh session; close it explicitly (an open session with callbacks hangs at exit)."""
-    config = zenoh.Config()
+def open_session(mode: str, listen: list[str], connect: list[str], config_file: Path | None = None) -> zenoh.Session:
+    """A Zenoh session; close it explicitly (an open session with callbacks hangs at exit).
+
+    ``config_file``: a Zenoh JSON5 configuration for what kneestream does not set itself (TLS
+    certificates, access control, authentication); mode, endpoints and scouting are set over it.
+    """
+    try:
+        config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    except zenoh.ZError as error:
+        raise ValueError(f"{config_file}: not a Zenoh configuration: {str(error).split(' at /')[0]}") from None
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
     if mode != "client":  # a client reaches the network through its router only

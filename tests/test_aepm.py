@@ -177,10 +177,13 @@ def test_serving_path_equals_the_evaluation_path():
     tokens = np.random.default_rng(0).normal(size=(40, 16, 3)).astype(np.float32)
     track = TokenTrack("random", "random", tokens, np.zeros(40))
     evaluated = estimate_track(model, track, "full")
-    serve = WindowEstimator(model)
+    serve = WindowEstimator(model, max_windows=3)  # graphs of 1 and 2 windows
     for end in (25, 33, 40):
         samples = serve(tokens[end - 25 : end])  # (N, 3)
         flexion = Rotation.from_rotvec(samples).as_euler("XZY", degrees=True)[:, 0]
         np.testing.assert_allclose(flexion, evaluated.samples_deg[:, end - 25], atol=1e-3)
+    windows = np.stack([tokens[end - 25 : end] for end in (25, 33, 40)])
+    together = serve.batch(windows)  # (3, N, 3): the windows of three devices in one pass
+    np.testing.assert_allclose(together, np.stack([serve(w) for w in windows]), atol=1e-5)
     with pytest.raises(ValueError, match="a window is"):
         serve(tokens[:24])

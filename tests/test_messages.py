@@ -22,24 +22,25 @@ def test_a_good_batch_parses_with_or_without_a_magnetometer():
 
 
 @pytest.mark.parametrize(
-    ("payload", "reason"),
+    ("payload", "kind", "reason"),
     [
-        (b"{not json", "not_json"),
-        (_batch(v=2), "v"),
-        (_batch(t=[0.01, 0.01]), "increase strictly"),
-        (_batch(t=[0.0, float("nan")]), "finite"),
-        (_batch(gyr=[[0, 0, 0]]), "one row per time stamp"),
-        (_batch(acc=[[0, 0, 9.8], [0, 0, float("inf")]]), "finite"),
-        (_batch(gyr=[[0, 0, 50.0], [0, 0, 0]]), "2000 deg/s"),
-        (_batch(acc=[[0, 0, 400.0], [0, 0, 9.8]]), "16 g"),
-        (_batch(t=[], gyr=[], acc=[], mag=[]), "1 to 1000 samples"),
-        (_batch(gyr=[[0, 0], [0, 0]]), "gyr"),
+        (b"{not json", "not_json", "not_json"),
+        (_batch(v=2), "invalid", "v"),
+        (_batch(t=[0.01, 0.01]), "time_not_increasing", "increase strictly"),
+        (_batch(t=[0.0, float("nan")]), "not_finite", "finite"),
+        (_batch(gyr=[[0, 0, 0]]), "invalid", "one row per time stamp"),
+        (_batch(acc=[[0, 0, 9.8], [0, 0, float("inf")]]), "not_finite", "finite"),
+        (_batch(gyr=[[0, 0, 50.0], [0, 0, 0]]), "implausible", "2000 deg/s"),
+        (_batch(acc=[[0, 0, 400.0], [0, 0, 9.8]]), "implausible", "16 g"),
+        (_batch(t=[], gyr=[], acc=[], mag=[]), "too_many_samples", "1 to 1000 samples"),
+        (_batch(gyr=[[0, 0], [0, 0]]), "invalid", "gyr"),
+        (_batch(t="soon"), "invalid", "t"),
     ],
 )
-def test_a_bad_batch_is_rejected_with_a_one_line_reason(payload, reason):
+def test_a_bad_batch_is_rejected_with_a_one_line_reason(payload, kind, reason):
     with pytest.raises(ValueError, match=reason) as error:
         parse_imu_batch(payload)
-    assert "\n" not in str(error.value)
+    assert "\n" not in str(error.value) and str(error.value).startswith(f"{kind}: ")
 
 
 def test_an_estimate_serialises_to_the_design_fields():

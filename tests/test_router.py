@@ -36,7 +36,7 @@ def test_daemon_replay_and_listener_work_through_a_router(data_root):
     publish(clients[1], messages, speed=0.0, stop=threading.Event())
     n_imu = sum("/imu/" in m.key for m in messages)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and daemon.counters["accepted"] < n_imu:
+    while time.monotonic() < deadline and daemon.all_counters().get("accepted", 0) < n_imu:
         time.sleep(0.2)
     time.sleep(0.5)
     listener.close()
@@ -44,5 +44,5 @@ def test_daemon_replay_and_listener_work_through_a_router(data_root):
     for session in (*clients, router):
         session.close()
     estimates = [KneeEstimate.model_validate_json(line) for line in lines]
-    assert daemon.counters["accepted"] == n_imu
+    assert daemon.all_counters().get("accepted", 0) == n_imu
     assert sum(e.status == "ok" for e in estimates) > 50 and listener.scored > 50

@@ -38,7 +38,10 @@ def replayed(data_root):
     """One replay of a CMU walk through a running daemon, as a listener saw it."""
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     model = load_model(default_weights("full"))
-    daemon = Daemon(load_settings(device="e2e", sensors="full", listen=[endpoint]), model)
+    # A replay as fast as possible in this process may pause for a few tenths of a second (the
+    # GIL); 1 s without a message is a silence.
+    settings = load_settings(device="e2e", sensors="full", listen=[endpoint], input_timeout_s=1.0)
+    daemon = Daemon(settings, model)
     listener_session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
     lines: list[str] = []
     listener = Listener(listener_session, "e2e", truth=True, on_line=lines.append)
@@ -51,9 +54,13 @@ def replayed(data_root):
     publish(replay_session, messages, speed=0.0, stop=threading.Event())
     n_imu = sum("/imu/" in m.key for m in messages)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and sum(daemon.counters[k] for k in daemon.counters if k != "published") < n_imu:
+
+    def handled() -> int:
+        return sum(v for k, v in daemon.all_counters().items() if not k.startswith("published"))
+
+    while time.monotonic() < deadline and handled() < n_imu:
         time.sleep(0.2)
-    time.sleep(0.5)
+    time.sleep(1.5)  # and the daemon tells the silence after it
     status = daemon.status()
     replies = list(replay_session.get("kneestream/e2e/calibrate"))
     calibrate_reply = replies[0].ok.payload.to_bytes().decode() if replies and replies[0].ok else ""
@@ -74,7 +81,9 @@ def replayed(data_root):
 def test_estimates_follow_the_schema_and_the_model_rate(replayed):
     estimates = [KneeEstimate.model_validate_json(line) for line in replayed["lines"]]
     statuses = [e.status for e in estimates]
-    assert statuses[0] == "calibrating" and statuses[-1] == "ok"
+    quiet = statuses.index("no_input")  # the replay has ended: the daemon says so, 10 times a second
+    assert statuses[0] == "calibrating" and statuses[quiet - 1] == "ok" and set(statuses[quiet:]) == {"no_input"}
+    assert all(e.var_deg2 >= 1e4 and e.t == estimates[quiet - 1].t for e in estimates[quiet:])
     ok = [e for e in estimates if e.status == "ok"]
     steps = np.diff([e.t for e in ok])
     np.testing.assert_allclose(steps, 1 / MODEL_RATE_HZ, atol=1e-6)  # every frame, none twice
@@ -88,7 +97,8 @@ def test_live_numbers_equal_offline_and_track_the_truth(replayed):
         replayed["model"], track_from_imu(replayed["file"], "full", NOISE_PROFILES["mems"], 0), "full"
     )
     first_s = replayed["suit"].motion_start_s + 24 / MODEL_RATE_HZ
-    live = {round(e.t * MODEL_RATE_HZ): e for e in map(KneeEstimate.model_validate_json, replayed["lines"])}
+    estimates = [KneeEstimate.model_validate_json(line) for line in replayed["lines"]]
+    live = {round(e.t * MODEL_RATE_HZ): e for e in estimates if e.status != "no_input"}
     differences = [
         live[index].aepm.mean_deg - mean
         for k, mean in enumerate(offline.mean_deg)
