@@ -45,7 +45,12 @@ log = logging.getLogger("kneestream.serve")
 CALIBRATING_EVERY_S = 0.1  # sensor time between "calibrating" messages
 NO_INPUT_EVERY_S = 0.1  # wall time between "no_input" messages
 MEANINGLESS_VAR_DEG2 = 1.0e4  # the variance of a message whose angle means nothing
-MAX_AHEAD_S = 1.0  # a batch further ahead of the device's other sensors is refused as "future"
+# A batch further ahead of the device's other sensors than MAX_AHEAD_S, plus what their clock can
+# have run since they were last heard at MAX_REPLAY_SPEED (replays run faster than real time), is
+# refused as "future": one garbage time stamp must not drag the device's clock (and silence every
+# other sensor), but a silence of every sensor (an outage, messages dropped under load) is no fault.
+MAX_AHEAD_S = 1.0
+MAX_REPLAY_SPEED = 20.0
 START_SPAN_S = 0.1  # the sensors' agreement that starts a device's clock ...
 RESTART_SPAN_S = 0.5  # ... and that moves a running device to a new one
 MAX_MESSAGES_PER_PASS = 256  # bounds how long a frame waits for the messages drained with it
@@ -61,6 +66,7 @@ class DeviceState:
     last_calibrating_t_s: float = -float("inf")
     last_no_input_s: float = -float("inf")
     last_estimate: KneeEstimate | None = None
+    heard_s: dict[str, float] = field(default_factory=dict)  # per sensor, its last accepted batch's arrival
     logged_s: dict[str, float] = field(default_factory=dict)
 
     def state(self, quiet: bool) -> str:
@@ -88,7 +94,7 @@ class Daemon:
         self.devices: dict[str, DeviceState] = {}
         self._lock = threading.Lock()  # the worker's state, against status queries
         self.counters: Counter[str] = Counter()  # of messages no device may own
-        self._inbox = Inbox(settings.max_queued_messages)
+        self._inbox = Inbox(settings.max_queued_messages, settings.max_queue_age_s)
         self._worker = threading.Thread(target=self._work, name="kneestream-worker", daemon=True)
         self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config)
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -139,7 +145,7 @@ class Daemon:
             device_state = state.state(self._quiet(name)) if state else "no_input"
             skipped = state.pipeline.frames_skipped if state and state.pipeline else 0
         if dropped := self._inbox.dropped_of(name):
-            counters["dropped_overload"] = dropped
+            counters["dropped_overload"] = counters.get("dropped_overload", 0) + dropped
         return {
             "v": 1, "device": name, "sensors": self.settings.sensors, "state": device_state,
             "counters": counters, "queued": len(self._inbox), "model": self.model.config.as_dict(),
@@ -157,6 +163,12 @@ class Daemon:
             self._publishers[name] = self.session.declare_publisher(f"kneestream/{name}/knee/estimate")
         return self.devices[name]
 
+    def _stale(self, name: str) -> None:
+        if (device := self.devices.get(name)) is not None:
+            device.counters["dropped_overload"] += 1
+        else:
+            self.counters["dropped_overload"] += 1
+
     def _reject(self, device: DeviceState | None, reason: str, detail: str) -> None:
         counters = device.counters if device else self.counters
         counters[f"rejected_{reason}"] += 1
@@ -169,12 +181,15 @@ class Daemon:
 
     def _work(self) -> None:
         while not self._inbox.closed:
-            items = self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS)
-            with self._lock:
-                pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
-                for item in items:
+            pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
+            for item in self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS):
+                with self._lock:  # per message: a status query waits for one at most
+                    if time.perf_counter() - item.received_s > self.settings.max_queue_age_s:
+                        self._stale(item.device)  # it waited in this pass: as in the inbox, dropped
+                        continue
                     pending += self._accept(item)
-                self._estimate(pending)
+            self._estimate(pending)
+            with self._lock:
                 self._watch_inputs()
 
     def _accept(self, item: Inbound) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:
@@ -208,15 +223,17 @@ class Daemon:
             if watch.discarded > discarded:
                 device.counters["rejected_off_clock"] += watch.discarded - discarded
             return self._on_new_clock(device, batches, item.received_s)
-        if (reason := self._off_clock(device.pipeline, item.segment, batch)) is not None:
+        if (reason := self._off_clock(device, item.segment, batch, item.received_s)) is not None:
             self._reject(device, reason, f"{item.segment} batch at {batch.t[0]} s")
             return self._on_new_clock(device, device.clock.offer(item.segment, batch), item.received_s)
         return self._advance(device, item.segment, batch, item.received_s)
 
-    def _off_clock(self, pipeline: DevicePipeline, segment: str, batch: ImuBatch) -> str | None:
-        if batch.t[0] <= pipeline.last_t_s[segment]:
+    def _off_clock(self, device: DeviceState, segment: str, batch: ImuBatch, received_s: float) -> str | None:
+        last_t_s = device.pipeline.last_t_s  # type: ignore[union-attr]
+        if batch.t[0] <= last_t_s[segment]:
             return "out_of_order"  # a duplicate, or older than the sensor's newest sample
-        others = [t for s, t in pipeline.last_t_s.items() if s != segment and t > -float("inf")]
+        others = [t + (received_s - device.heard_s[s]) * MAX_REPLAY_SPEED
+                  for s, t in last_t_s.items() if s != segment and s in device.heard_s]  # fmt: skip
         if others and batch.t[-1] > max(others) + MAX_AHEAD_S:
             return "future"
         return None
@@ -225,8 +242,9 @@ class Daemon:
                       received_s: float) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:  # fmt: skip
         if batches is None:
             return []
-        if device.pipeline is not None:
+        if device.pipeline is not None:  # batches refused on the old clock start the new one
             device.counters["clock_restarts"] += 1
+            device.counters["reused_after_clock_restart"] += len(batches)
             log.warning(json.dumps({"event": "clock_restart", "device": device.name, "t": batches[0][1].t[0]}))
         config = self.settings
         # The protocol's clock: the first sample's time on the sample grid (jitter aside, every
@@ -234,7 +252,7 @@ class Daemon:
         start_s = round(batches[0][1].t[0] * config.imu_rate_hz) / config.imu_rate_hz
         start = PipelineSettings(config.sensors, config.imu_rate_hz, start_s, config.use_mag)
         device.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator, self.calibrations)
-        device.last_estimate = None
+        device.last_estimate, device.heard_s = None, {}
         device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S)
         pending = []
         for segment, batch in batches:
@@ -247,15 +265,16 @@ class Daemon:
         assert pipeline is not None
         try:
             frames = pipeline.advance(segment, batch, received_s)
-        except ValueError as error:
-            self._reject(device, str(error).split(":", 1)[0], str(error))
-            return []
-        except CalibrationError as error:
+        except CalibrationError as error:  # a ValueError too: first
             self._reject(device, "calibration_refused", str(error))
             device.pipeline = None  # the protocol starts again with the next messages
             device.clock = SensorClockWatch(self.preset.segments, START_SPAN_S)
             return []
+        except ValueError as error:
+            self._reject(device, str(error).split(":", 1)[0], str(error))
+            return []
         device.counters["accepted"] += 1
+        device.heard_s[segment] = received_s
         if not frames and pipeline.front.calibration is None:
             self._publish_calibrating(device, batch.t[-1], received_s)
         return [(device, pipeline, frame) for frame in frames]
@@ -265,11 +284,13 @@ class Daemon:
         windows = [frame.window for _, _, frame in pending if frame.window is not None]
         samples = iter(self.estimator.batch(np.stack(windows)) if windows else ())
         for device, pipeline, frame in pending:
-            estimate = pipeline.finish(frame, None if frame.window is None else next(samples))
-            if estimate is not None and pipeline is device.pipeline:
-                self._publishers[device.name].put(estimate.model_dump_json())
+            with self._lock:
+                estimate = pipeline.finish(frame, None if frame.window is None else next(samples))
+                if estimate is None or pipeline is not device.pipeline:
+                    continue
                 device.counters["published"] += 1
                 device.last_estimate = estimate
+            self._publishers[device.name].put(estimate.model_dump_json())
 
     def _watch_inputs(self) -> None:
         """``no_input`` for a device that was estimating and has gone quiet (wall time)."""
@@ -314,7 +335,7 @@ class Daemon:
             total = Counter(self.counters)
             for device in self.devices.values():
                 total.update(device.counters)
-        total["dropped_overload"] = sum(self._inbox.dropped.values())
+        total["dropped_overload"] += sum(self._inbox.dropped.values())
         return {k: v for k, v in total.items() if v}
 
 

@@ -1,10 +1,13 @@
 """The daemon's inbox: messages from Zenoh's threads to the worker, bounded in number.
 
 Under a load the worker cannot keep up with, the oldest messages are dropped first (the newest
-are what a control loop needs) and counted per device; memory stays bounded whatever arrives.
+are what a control loop needs) and counted per device: beyond ``max_messages`` waiting, and any
+that has waited longer than ``max_age_s``, so that memory and the age of what is processed stay
+bounded whatever arrives.
 """
 
 import threading
+import time
 from collections import Counter, deque
 from dataclasses import dataclass
 
@@ -19,9 +22,9 @@ class Inbound:
 
 
 class Inbox:
-    def __init__(self, max_messages: int) -> None:
+    def __init__(self, max_messages: int, max_age_s: float = float("inf")) -> None:
         self._items: deque[Inbound] = deque()
-        self._max = max_messages
+        self._max, self._max_age_s = max_messages, max_age_s
         self._ready = threading.Condition()
         self._closed = False
         self.dropped: Counter[str] = Counter()  # per device
@@ -40,6 +43,9 @@ class Inbox:
         with self._ready:
             if not self._items and not self._closed:
                 self._ready.wait(timeout_s)
+            oldest_s = time.perf_counter() - self._max_age_s
+            while self._items and self._items[0].received_s < oldest_s:
+                self.dropped[self._items.popleft().device] += 1
             return [self._items.popleft() for _ in range(min(max_items, len(self._items)))]
 
     def close(self) -> None:

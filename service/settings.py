@@ -33,6 +33,7 @@ class ServeSettings(BaseSettings):
     connect: list[str] = Field(default_factory=list)
     use_mag: bool = True
     max_queued_messages: int = Field(20_000, ge=100, le=1_000_000)  # beyond: the oldest are dropped
+    max_queue_age_s: float = Field(0.5, gt=0.0, le=60.0)  # messages waiting longer are dropped
     max_payload_bytes: int = Field(262_144, ge=1024, le=16_777_216)  # larger messages are refused unread
     input_timeout_s: float = Field(0.3, gt=0.0, le=60.0)  # no message for this long (wall time): no_input
     zenoh_config: Path | None = None  # a Zenoh JSON5 file (TLS, access control, ...) beneath these settings

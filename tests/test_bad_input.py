@@ -79,8 +79,9 @@ def flooded(data_root):
             for device in ("clean", "flood")}  # fmt: skip
     rng = random.Random(0)
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    # input_timeout_s: this replay runs as fast as it can, pauses included, and is no silence
-    settings = load_settings(devices=["clean", "flood"], listen=[endpoint], input_timeout_s=30.0)
+    # This replay runs as fast as it can: its pauses are no silence, and what waits is not stale.
+    settings = load_settings(devices=["clean", "flood"], listen=[endpoint], input_timeout_s=30.0,
+                             max_queue_age_s=60.0)  # fmt: skip
     daemon = Daemon(settings, load_model(default_weights("full")))
     session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
     lines: dict[str, list[str]] = {"clean": [], "flood": []}

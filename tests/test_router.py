@@ -23,7 +23,7 @@ def test_daemon_replay_and_listener_work_through_a_router(data_root):
         probe.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
     router = open_session("router", [endpoint], [])
-    daemon = Daemon(load_settings(device="routed", sensors="full", mode="client",
+    daemon = Daemon(load_settings(device="routed", sensors="full", mode="client", max_queue_age_s=60.0,
                                   connect=[endpoint]), load_model(default_weights("full")))  # fmt: skip
     clients = [open_session("client", [], [endpoint]) for _ in range(2)]
     lines: list[str] = []

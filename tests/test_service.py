@@ -39,8 +39,9 @@ def replayed(data_root):
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     model = load_model(default_weights("full"))
     # A replay as fast as possible in this process may pause for a few tenths of a second (the
-    # GIL); 1 s without a message is a silence.
-    settings = load_settings(device="e2e", sensors="full", listen=[endpoint], input_timeout_s=1.0)
+    # GIL): 1 s without a message is a silence; and what waits (it outruns the daemon) is not stale.
+    settings = load_settings(device="e2e", sensors="full", listen=[endpoint], input_timeout_s=1.0,
+                             max_queue_age_s=60.0)  # fmt: skip
     daemon = Daemon(settings, model)
     listener_session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
     lines: list[str] = []

@@ -1,0 +1,143 @@
+"""A burst: one device's sensors at 10 times their message rate for 10 s, into a running daemon.
+
+The suit (Human3.6M S5 walking_1, 12 IMUs at 100 Hz, 5 samples per message) is published by a
+separate process at 10x real time, looping; the daemon (in this process, its inbox bounded to
+``--max-queued`` messages) cannot keep up and must drop, oldest first. Prints the messages sent,
+accepted and dropped, the memory of this process before, at the peak and after, how long status
+queries took during the burst, and the latency of the estimates published during it.
+
+    python bench/service_burst.py [--max-queued 2000]
+"""
+
+import argparse
+import json
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from aepm.weights import default_weights, load_model
+from imu_pose.datasets import default_data_root
+from service.daemon import Daemon
+from service.settings import load_settings
+from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
+
+PUBLISHER = """
+import json, sys, time
+import zenoh
+from imu_pose.datasets import describe
+from imu_pose.noise import NOISE_PROFILES
+from imu_pose.presets import PRESETS
+from imu_pose.recording import load_recording
+from imu_pose.synthetic import synthesize
+from service.replay import replay_messages
+from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
+
+endpoint, file, speed, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
+known = describe(file)
+recording = load_recording(known.path, known.format, known.rig, rate_hz=known.rate_hz)
+suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+messages = [m for m in replay_messages("burst", suit, recording, 5) if "/imu/" in m.key]
+duration_s = messages[-1].t_s + 0.02
+session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
+time.sleep(1.0)
+print("start", flush=True)
+sent, offset_s, started = 0, 0.0, time.perf_counter()
+while time.perf_counter() - started < seconds:
+    for m in messages:
+        delay = started + (m.t_s + offset_s) / speed - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        if time.perf_counter() - started >= seconds:
+            break
+        payload = m.payload
+        if offset_s:  # later passes: the times shifted past the previous pass
+            body = json.loads(m.payload)
+            body["t"] = [t + offset_s for t in body["t"]]
+            payload = json.dumps(body)
+        session.put(m.key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        sent, last_t_s = sent + 1, m.t_s + offset_s
+    offset_s += duration_s
+print(sent, last_t_s, flush=True)
+session.close()
+"""
+
+
+def rss_mb() -> float:
+    return int(re.search(r"VmRSS:\s+(\d+)", Path("/proc/self/status").read_text()).group(1)) / 1024
+
+
+def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, seconds: float = 10.0) -> dict:
+    """Run the burst; returns its figures and the device's status after the daemon has drained."""
+    settings = load_settings(device="burst", listen=[endpoint], max_queued_messages=max_queued, input_timeout_s=30.0)
+    daemon = Daemon(settings, load_model(default_weights("full")))
+    session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
+    estimates: list[dict] = []
+    subscriber = session.declare_subscriber("kneestream/burst/knee/estimate",
+                                            lambda s: estimates.append(json.loads(s.payload.to_bytes())))  # fmt: skip
+    before_mb, peak_mb, status_s, queued = rss_mb(), 0.0, [], []
+    file = data_root / "h36m/S5/walking_1.txt.xz"
+    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, str(file), str(speed), str(seconds)],
+                                 stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert publisher.stdout is not None
+    publisher.stdout.readline()
+    done = threading.Event()
+    result: list[str] = []
+    reader = threading.Thread(target=lambda: (result.append(publisher.stdout.readline()), done.set()))
+    reader.start()
+    while not done.wait(0.5):  # during the burst: status queries over Zenoh, and the memory
+        asked = time.perf_counter()
+        replies = [r for r in session.get("kneestream/burst/status", timeout=5.0) if r.ok]
+        status_s.append(time.perf_counter() - asked if replies else float("inf"))
+        if replies:
+            queued.append(json.loads(replies[0].ok.payload.to_bytes())["queued"])
+        peak_mb = max(peak_mb, rss_mb())
+    during = len(estimates)
+    publisher.wait(timeout=30)
+    sent, last_sent_t_s = int(result[0].split()[0]), float(result[0].split()[1])
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and sum(v for k, v in daemon.all_counters().items()
+                                              if not k.startswith("published")) < sent:  # fmt: skip
+        time.sleep(0.2)
+    time.sleep(0.5)
+    status = daemon.status("burst")
+    subscriber.undeclare()
+    session.close()
+    daemon.close()
+    latency = np.array([e["latency_ms"] for e in estimates[:during] if e["status"] in ("ok", "degraded")])
+    return {
+        "sent": sent, "last_sent_t_s": last_sent_t_s, "rate_per_s": sent / seconds, "status": status,
+        "queued_max": max(queued, default=0),
+        "rss_mb": (before_mb, peak_mb, rss_mb()), "status_reply_s": max(status_s, default=float("inf")),
+        "estimates": estimates, "latency_ms": latency,
+    }  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-queued", type=int, default=2000)
+    args = parser.parse_args()
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+    r = burst(default_data_root(), endpoint, args.max_queued)
+    counters = r["status"]["counters"]
+    print(f"sent {r['sent']} messages in 10 s ({r['rate_per_s']:.0f}/s; nominal 240/s), inbox bound {args.max_queued}")
+    print(f"accepted {counters.get('accepted', 0)}, dropped oldest-first {counters.get('dropped_overload', 0)}, "
+          f"rejected {sum(v for k, v in counters.items() if k.startswith('rejected_'))}, "
+          f"frames skipped {r['status']['frames_skipped']}")  # fmt: skip
+    before, peak, after = r["rss_mb"]
+    print(f"memory (RSS, MB): before {before:.0f}, peak {peak:.0f}, after {after:.0f}; inbox at most {r['queued_max']}")
+    print(f"status query during the burst: slowest reply {r['status_reply_s'] * 1e3:.0f} ms")
+    if len(r["latency_ms"]):
+        print(f"latency of estimates during the burst (ms): median {np.median(r['latency_ms']):.0f}, "
+              f"p99 {np.percentile(r['latency_ms'], 99):.0f}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

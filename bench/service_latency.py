@@ -1,0 +1,147 @@
+"""Latency and device capacity of the live service, on this machine.
+
+``kneestream serve`` runs in its own process (the `full` preset: 12 IMUs at 100 Hz per device,
+50 Hz model rate); this script replays Human3.6M S5 walking_1 to it in real time for every device
+(the same suit under each device's name), and subscribes to the estimates. Per run it prints:
+
+- latency: the daemon's ``latency_ms`` (the arrival of the message that completed a frame, to the
+  publication of its estimate), median and p99, over the estimates after calibration; and end to
+  end (the frame's last sample sent by this script, to its estimate received here);
+- whether every frame was published (none skipped, none dropped from the inbox).
+
+    python bench/service_latency.py                       # one device, peer to peer and through a router
+    python bench/service_latency.py --devices 1,2,4,6,8   # capacity: the largest count with no drop, p99 <= 20 ms
+
+Sensors batch ``--samples-per-message`` samples per message (2: one message per sensor per model
+frame). This script's own publishing shares the 2 cores with the daemon.
+"""
+
+import argparse
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import zenoh
+
+from imu_pose.datasets import default_data_root, describe
+from imu_pose.noise import NOISE_PROFILES
+from imu_pose.presets import PRESETS
+from imu_pose.recording import load_recording
+from imu_pose.synthetic import synthesize
+from service.replay import replay_messages
+from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
+
+ROUTER = """
+import sys, zenoh
+from service.zenoh_session import open_session
+session = open_session("router", [sys.argv[1]], [])
+print("ready", flush=True)
+sys.stdin.read()
+session.close()
+"""
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+
+
+def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool) -> dict:
+    file = describe(default_data_root() / "h36m/S5/walking_1.txt.xz")
+    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+    n = round(motion_s * recording.motion.rate_hz)
+    motion = replace(recording.motion, local_quats=recording.motion.local_quats[:n],
+                     translations_m=recording.motion.translations_m[:n], raw_expmap=None)  # fmt: skip
+    recording = replace(recording, motion=motion)
+    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+    devices = [f"bench{k}" for k in range(n_devices)]
+    messages = sorted((m for d in devices for m in replay_messages(d, suit, recording, samples_per_message)
+                       if "/imu/" in m.key), key=lambda m: m.t_s)  # fmt: skip
+
+    endpoint = _free_endpoint()
+    processes = []
+    if router:
+        processes.append(subprocess.Popen([sys.executable, "-c", ROUTER, endpoint], stdin=subprocess.PIPE,
+                                          stdout=subprocess.PIPE, text=True))  # fmt: skip
+        processes[-1].stdout.readline()
+        where = ["--mode", "client", "--connect", endpoint]
+    else:
+        where = ["--listen", endpoint]
+    serve = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--devices", ",".join(devices), *where],
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+    while '"event": "serving"' not in serve.stderr.readline():
+        pass
+    session = (
+        open_session("client", [], [endpoint]) if router else open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
+    )
+    received: list[tuple[float, str, dict]] = []  # (arrival, device, estimate)
+
+    def on_estimate(sample: zenoh.Sample) -> None:
+        received.append((time.monotonic(), str(sample.key_expr).split("/")[1], json.loads(sample.payload.to_bytes())))
+
+    subscriber = session.declare_subscriber("kneestream/*/knee/estimate", on_estimate)
+    time.sleep(1.5)  # the peers find each other
+    publishers = {key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+                  for key in {m.key for m in messages}}  # fmt: skip
+    started = time.monotonic()
+    for message in messages:
+        delay = started + message.t_s - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        publishers[message.key].put(message.payload)
+    time.sleep(1.0)
+    statuses = [json.loads(r.ok.payload.to_bytes()) for d in devices for r in session.get(f"kneestream/{d}/status")
+                if r.ok]  # fmt: skip
+    subscriber.undeclare()
+    for publisher in publishers.values():
+        publisher.undeclare()
+    session.close()
+    serve.send_signal(signal.SIGINT)
+    serve.wait(timeout=30)
+    for process in processes:
+        process.communicate("", timeout=30)
+
+    estimates = [(at, d, e) for at, d, e in received if e["status"] in ("ok", "degraded")]
+    latency = np.array([e["latency_ms"] for _, _, e in estimates])
+    end_to_end = np.array([(at - started - e["t"]) * 1e3 for at, _, e in estimates])
+    last_s = min(s.t_s[-1] for s in suit.streams.values())
+    complete = True
+    for device in devices:
+        t = np.array([e["t"] for _, d, e in estimates if d == device])
+        complete &= len(t) > 0 and bool(np.allclose(np.diff(t), 0.02, atol=1e-6)) and t[-1] >= last_s - 0.04
+    dropped = sum(s["counters"].get("dropped_overload", 0) + s["frames_skipped"] for s in statuses)
+    return {
+        "devices": n_devices, "router": router, "samples_per_message": samples_per_message,
+        "estimates": len(estimates), "every_frame": complete and dropped == 0 and len(statuses) == n_devices,
+        "latency_ms": (float(np.median(latency)), float(np.percentile(latency, 99))),
+        "end_to_end_ms": (float(np.median(end_to_end)), float(np.percentile(end_to_end, 99))),
+    }  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--devices", default="1", help="device counts to try, e.g. 1,2,4,8")
+    parser.add_argument("--seconds", type=float, default=20.0, help="motion replayed after the calibration")
+    parser.add_argument("--samples-per-message", type=int, default=2)
+    parser.add_argument("--no-router", action="store_true", help="skip the run through a router")
+    args = parser.parse_args()
+    counts = [int(c) for c in args.devices.split(",")]
+    runs = [(n, False) for n in counts] + ([] if args.no_router or counts != [1] else [(1, True)])
+    print("| devices | through | estimates | every frame | latency median / p99 (ms) | end to end median / p99 (ms) |")
+    print("|---:|---|---:|---|---|---|")
+    for n_devices, router in runs:
+        r = run(n_devices, args.seconds, args.samples_per_message, router)
+        through, every = "router" if router else "peer", "yes" if r["every_frame"] else "NO"
+        print(f"| {n_devices} | {through} | {r['estimates']} | {every} "
+              f"| {r['latency_ms'][0]:.2f} / {r['latency_ms'][1]:.2f} "
+              f"| {r['end_to_end_ms'][0]:.2f} / {r['end_to_end_ms'][1]:.2f} |", flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,41 @@
+"""Load: a burst of 10x the message rate into a real daemon, and the inbox that bounds it."""
+
+import time
+
+import numpy as np
+
+from bench.service_burst import burst
+from service.inbox import Inbound, Inbox
+from tests.test_service import _free_port
+
+
+def test_the_inbox_drops_the_oldest_first_and_counts_them():
+    inbox = Inbox(max_messages=3)
+    for k in range(5):
+        inbox.put(Inbound("imu", "a" if k < 2 else "b", "pelvis", str(k).encode(), float(k)))
+    assert [item.payload for item in inbox.take(0.0, 10)] == [b"2", b"3", b"4"]
+    assert inbox.dropped == {"a": 2} and inbox.last_arrival_s("b") == 4.0
+    inbox.close()
+    assert inbox.take(1.0, 10) == [] and inbox.closed
+    aging = Inbox(max_messages=10, max_age_s=0.5)
+    now = time.perf_counter()
+    for k, age_s in enumerate((2.0, 1.0, 0.1, 0.0)):
+        aging.put(Inbound("imu", "a", "pelvis", str(k).encode(), now - age_s))
+    assert [item.payload for item in aging.take(0.0, 10)] == [b"2", b"3"] and aging.dropped == {"a": 2}
+
+
+def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_root):
+    r = burst(data_root, f"tcp/127.0.0.1:{_free_port()}", max_queued=2000)
+    counters = r["status"]["counters"]
+    rejected = sum(v for k, v in counters.items() if k.startswith("rejected_"))
+    assert r["rate_per_s"] > 5 * 240  # a burst indeed: 240 messages/s is this suit's real time
+    assert counters["dropped_overload"] > 0 and r["queued_max"] <= 2000
+    reused = counters.get("reused_after_clock_restart", 0)  # refused, then a new clock's start
+    assert counters["accepted"] + rejected + counters["dropped_overload"] - reused == r["sent"]  # all told of
+    before_mb, peak_mb, _ = r["rss_mb"]
+    assert peak_mb - before_mb < 300  # the inbox holds 2000 messages of 1.5 kB
+    assert r["status_reply_s"] < 2.0  # the daemon answers while it drowns
+    estimates = [e for e in r["estimates"] if e["status"] != "calibrating"]
+    assert all(np.isfinite(e["angle_deg"]) and e["var_deg2"] > 0 for e in estimates)
+    # Oldest first: what was sent last was processed, up to the last frame.
+    assert estimates[-1]["t"] > r["last_sent_t_s"] - 0.5
