@@ -24,7 +24,10 @@ class FusionSettings:
     # the prediction's variance grows without measurements.
     acceleration_psd_deg2_s3: float = 4.0e5
     nis_gate: float = 11.0  # chi-square, 1 dof: p = 0.001
-    source_timeout_s: float = 0.2
+    # A source whose latest accepted estimate is older than this is missing. Both sources estimate
+    # every model frame (50 Hz), so one and a half frames: a frame without a source's estimate (its
+    # sensors silent, or its update gated out) is not "ok".
+    source_timeout_s: float = 0.03
     initial_var_deg2: float = 2500.0
     max_var_deg2: float = 1.0e4  # a prediction left alone this long is no estimate at all
     plausible_deg: tuple[float, float] = (-45.0, 200.0)  # a measured knee angle outside is invalid

@@ -73,6 +73,24 @@ class Calibration:
         to_canonical, mounts_inverse = self._frame_rotations
         return (to_canonical * _rotation(sensor_wxyz) * mounts_inverse).as_quat()
 
+    def as_dict(self) -> dict:
+        """JSON-ready: mountings as [x, y, z, w] quaternions, and the facing."""
+        return {"mounting": {s: r.as_quat().tolist() for s, r in self.mounting.items()}, "facing_rad": self.facing_rad}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Calibration":
+        """The inverse of :meth:`as_dict`; ValueError on anything else."""
+        try:
+            mounting = {
+                str(s): Rotation.from_quat(np.asarray(q, dtype=np.float64)) for s, q in data["mounting"].items()
+            }
+            facing_rad = float(data["facing_rad"])
+        except (KeyError, TypeError, AttributeError, ValueError) as error:
+            raise ValueError(f"not a calibration: {error}") from None
+        if not np.isfinite(facing_rad) or any(r.single is False for r in mounting.values()):
+            raise ValueError("not a calibration: a mounting is not one rotation, or the facing is not finite")
+        return cls(mounting, facing_rad)
+
     @cached_property
     def _frame_rotations(self) -> tuple[Rotation, Rotation]:
         return self.canonical_to_enu.inv(), Rotation.concatenate(list(self.mounting.values())).inv()

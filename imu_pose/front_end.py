@@ -51,11 +51,15 @@ class _SensorTrack:
         return float(self.times[-1][-1]) if self.times else -np.inf
 
     def run(self, t_s: np.ndarray, gyr: np.ndarray, acc: np.ndarray, mag: np.ndarray | None) -> None:
-        if self.times and t_s[0] - self.last_t_s > GAP_S:
-            self.filter.restart()
-            self.resumed_s = float(t_s[0])
-        self.times.append(t_s)
-        self.wxyz.append(self.filter.update_batch(gyr, acc, mag if self.use_mag else None))
+        # A gap may fall inside a batch too (a sensor that buffers across a dropout): the filter,
+        # which assumes the nominal sample period, must not integrate across it.
+        for part in np.split(np.arange(len(t_s)), np.flatnonzero(np.diff(t_s) > GAP_S) + 1):
+            if not self.times or t_s[part[0]] - self.last_t_s > GAP_S:  # a gap, or a cold start
+                if self.times:
+                    self.filter.restart()
+                self.resumed_s = float(t_s[part[0]]) + self.filter.settings.restart_settle_s
+            self.times.append(t_s[part])
+            self.wxyz.append(self.filter.update_batch(gyr[part], acc[part], None if mag is None else mag[part]))
 
     def settle(self, still: tuple[np.ndarray, ...]) -> None:
         t_s, gyr, acc, mag = still
@@ -108,6 +112,10 @@ class StreamingFrontEnd:
     names it) and its filter settles on it; once every sensor has passed the protocol's moves, the
     calibration is made and segment orientations can be read at any frame times up to the newest
     sample. Batch evaluation pushes whole recordings; the service pushes what each message brings.
+
+    Given a ``calibration`` (a restarted service's, kept from before), there is no protocol: each
+    filter starts cold and its sensor counts as present
+    ``OrientationSettings.restart_settle_s`` after its first sample.
     """
 
     def __init__(
@@ -121,6 +129,7 @@ class StreamingFrontEnd:
         use_mag: bool = True,
         orientation_settings: OrientationSettings | None = None,
         calibration_settings: CalibrationSettings | None = None,
+        calibration: Calibration | None = None,
     ) -> None:
         self.rate_hz = rate_hz
         self.calibration_settings = calibration_settings or CalibrationSettings()
@@ -130,13 +139,16 @@ class StreamingFrontEnd:
         facing = facing_span_s or protocol_facing_span_s()
         self.still_span_s = (protocol_start_s + still[0], protocol_start_s + still[1])
         self.facing_grid_s = protocol_start_s + np.arange(*facing, 1.0 / rate_hz)
-        self.calibration: Calibration | None = None
+        self.calibration = calibration
+        self.resumed = calibration is not None
+        # orientations are valid from here: the protocol's end, or the cold start's convergence
+        self.ready_s = protocol_start_s + settings.restart_settle_s if self.resumed else float(self.facing_grid_s[-1])
 
     def push(self, segment: str, t_s: np.ndarray, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray,
              mag: np.ndarray | None = None) -> None:  # fmt: skip
         """(N,) times and (N, 3) samples of one sensor, newer than those it sent before."""
         sensor = self.sensors[segment]
-        if sensor.settled:
+        if sensor.settled or self.resumed:
             sensor.run(t_s, gyr_rad_s, acc_m_s2, mag)
         else:
             sensor.pending.append((t_s, gyr_rad_s, acc_m_s2, mag))

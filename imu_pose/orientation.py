@@ -25,12 +25,12 @@ class OrientationSettings:
 
     tau_acc_s: float = 6.0  # VQF: 3.0; body segments accelerate more than BROAD trials
     tau_mag_s: float = 9.0  # VQF default
-    # After a gap in a sensor's stream its orientation is stale: the filter restarts and converges
-    # with these time constants for ``restart_s``, then goes back to the ones above. Short enough to
-    # converge from any orientation within a second, long enough that gait accelerations tilt it
-    # by a few degrees only.
-    restart_tau_s: float = 0.2
-    restart_s: float = 0.8
+    # After a gap in a sensor's stream its orientation is stale: the filter restarts (VQF's own
+    # start averages the first samples, then its time constants apply) and its sensor is read
+    # again ``restart_settle_s`` later. Shorter time constants for a while after the restart
+    # (0.2 s, tried before) let gait accelerations tilt the filter, and it then rejected the
+    # magnetometer for tens of seconds: errors of 50-70 deg on a shank.
+    restart_settle_s: float = 0.0
     mag_disturbance_rejection: bool = True
     rest_bias_estimation: bool = True
     motion_bias_estimation: bool = True
@@ -53,7 +53,6 @@ class OrientationFilter:
         self.use_mag = use_mag
         self.settings = settings or OrientationSettings()
         self._vqf = VQF(1.0 / rate_hz, **self.settings.vqf_params())
-        self._fast_samples_left = 0  # samples still to filter with the restart's time constants
 
     def _arrays(self, *signals: np.ndarray | None) -> list[np.ndarray]:
         """Contiguous float64 copies of gyroscope, accelerometer and, where used, magnetometer."""
@@ -64,31 +63,16 @@ class OrientationFilter:
 
     def update_batch(self, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, mag: np.ndarray | None = None) -> np.ndarray:
         """(N, 4) orientations after each of N samples; ``mag`` is ignored without ``use_mag``."""
-        signals = self._arrays(gyr_rad_s, acc_m_s2, mag)
-        fast = min(self._fast_samples_left, len(signals[0]))
-        if fast == 0:
-            return self._quats(self._vqf.updateBatch(*signals))
-        first = self._quats(self._vqf.updateBatch(*[np.ascontiguousarray(x[:fast]) for x in signals]))
-        self._fast_samples_left -= fast
-        if self._fast_samples_left > 0:
-            return first
-        self._vqf.setTauAcc(self.settings.tau_acc_s)
-        self._vqf.setTauMag(self.settings.tau_mag_s)
-        rest = self._quats(self._vqf.updateBatch(*[np.ascontiguousarray(x[fast:]) for x in signals]))
-        return np.concatenate([first, rest])
+        return self._quats(self._vqf.updateBatch(*self._arrays(gyr_rad_s, acc_m_s2, mag)))
 
     def _quats(self, out: dict) -> np.ndarray:
         return out["quat9D"] if self.use_mag else out["quat6D"]
 
     def restart(self) -> None:
-        """Forget the orientation (stale after a gap) but keep the gyroscope bias estimate, and
-        converge afresh with the restart's short time constants."""
+        """Forget the orientation (stale after a gap) but keep the gyroscope bias estimate."""
         bias, sigma = self._vqf.getBiasEstimate()
-        fast = {**self.settings.vqf_params(), "tauAcc": self.settings.restart_tau_s,
-                "tauMag": self.settings.restart_tau_s}  # fmt: skip
-        self._vqf = VQF(1.0 / self.rate_hz, **fast)
+        self._vqf = VQF(1.0 / self.rate_hz, **self.settings.vqf_params())
         self._vqf.setBiasEstimate(np.ascontiguousarray(bias, dtype=np.float64), float(sigma))
-        self._fast_samples_left = round(self.settings.restart_s * self.rate_hz)
 
     def settle(
         self, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, mag: np.ndarray | None = None, *, passes: int = 4

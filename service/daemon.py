@@ -12,6 +12,8 @@ pipeline starts on it, with the calibration protocol; a batch off it is refused 
 ``future``), and if most sensors move to a new clock together (a restarted sensor hub or replay),
 the pipeline starts again on that one. A calibration refused (someone moved) is counted and the
 protocol restarts with the next messages, as a query on ``kneestream/<device>/calibrate`` does.
+With a ``state_dir``, each calibration is kept, and a restarted daemon resumes on it with its
+first messages (``service.calibration_store``).
 A device that was estimating and sends nothing for ``input_timeout_s`` gets ``no_input`` messages
 at 10 Hz until it sends again.
 """
@@ -34,6 +36,7 @@ from fusion.variance import SourceCalibrations
 from imu_pose.calibration import CalibrationError
 from imu_pose.presets import PRESETS
 from imu_pose.segments import SEGMENTS
+from service.calibration_store import CalibrationStore
 from service.inbox import Inbound, Inbox
 from service.messages import ImuBatch, KneeEstimate, parse_imu_batch
 from service.pipeline import DevicePipeline, PendingFrame, PipelineSettings
@@ -67,6 +70,8 @@ class DeviceState:
     last_no_input_s: float = -float("inf")
     last_estimate: KneeEstimate | None = None
     heard_s: dict[str, float] = field(default_factory=dict)  # per sensor, its last accepted batch's arrival
+    may_resume: bool = True  # on a kept calibration: at this daemon's first clock only
+    kept: DevicePipeline | None = None  # the pipeline whose calibration is kept
     logged_s: dict[str, float] = field(default_factory=dict)
 
     def state(self, quiet: bool) -> str:
@@ -94,6 +99,9 @@ class Daemon:
         self.devices: dict[str, DeviceState] = {}
         self._lock = threading.Lock()  # the worker's state, against status queries
         self.counters: Counter[str] = Counter()  # of messages no device may own
+        # with magnetometers only: without, each filter's heading starts anywhere
+        self.store = (CalibrationStore(settings.state_dir, settings.sensors, settings.calibration_max_age_s)
+                      if settings.state_dir and settings.use_mag else None)  # fmt: skip
         self._inbox = Inbox(settings.max_queued_messages, settings.max_queue_age_s)
         self._worker = threading.Thread(target=self._work, name="kneestream-worker", daemon=True)
         self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config)
@@ -199,7 +207,7 @@ class Daemon:
             self._reject(None, "unknown_device", detail)
             return []
         if item.kind == "calibrate":
-            device.pipeline, device.last_estimate = None, None
+            device.pipeline, device.last_estimate, device.may_resume = None, None, False
             device.clock = SensorClockWatch(self.preset.segments, START_SPAN_S)
             device.counters["calibrations_requested"] += 1
             return []
@@ -251,8 +259,14 @@ class Daemon:
         # sensor's first sample then falls on the same instant).
         start_s = round(batches[0][1].t[0] * config.imu_rate_hz) / config.imu_rate_hz
         start = PipelineSettings(config.sensors, config.imu_rate_hz, start_s, config.use_mag)
-        device.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator, self.calibrations)
-        device.last_estimate, device.heard_s = None, {}
+        kept = self.store.load(device.name) if self.store and device.may_resume else None
+        if kept is not None:
+            device.counters["calibrations_resumed"] += 1
+            log.info(json.dumps({"event": "calibration_resumed", "device": device.name}))
+        device.may_resume = False
+        device.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator, self.calibrations, kept)
+        device.kept = device.pipeline if kept is not None else None
+        device.last_estimate, device.heard_s, device.last_calibrating_t_s = None, {}, -float("inf")
         device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S)
         pending = []
         for segment, batch in batches:
@@ -267,7 +281,7 @@ class Daemon:
             frames = pipeline.advance(segment, batch, received_s)
         except CalibrationError as error:  # a ValueError too: first
             self._reject(device, "calibration_refused", str(error))
-            device.pipeline = None  # the protocol starts again with the next messages
+            device.pipeline, device.may_resume = None, False  # the protocol starts again with the next messages
             device.clock = SensorClockWatch(self.preset.segments, START_SPAN_S)
             return []
         except ValueError as error:
@@ -275,6 +289,9 @@ class Daemon:
             return []
         device.counters["accepted"] += 1
         device.heard_s[segment] = received_s
+        if self.store and pipeline.front.calibration is not None and device.kept is not pipeline:
+            self.store.save(device.name, pipeline.front.calibration)
+            device.kept = pipeline
         if not frames and pipeline.front.calibration is None:
             self._publish_calibrating(device, batch.t[-1], received_s)
         return [(device, pipeline, frame) for frame in frames]

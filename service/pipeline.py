@@ -36,6 +36,7 @@ from fusion.calibrated import SourceEstimate as RawEstimate
 from fusion.kalman import FusionSettings
 from fusion.thigh import ThighRegressor, thigh_features
 from fusion.variance import SourceCalibrations
+from imu_pose.calibration import Calibration
 from imu_pose.canonical import SegmentOrientations
 from imu_pose.front_end import StreamingFrontEnd
 from imu_pose.presets import PRESETS, joint_tokens
@@ -70,9 +71,11 @@ class DevicePipeline:
         thigh: ThighRegressor | None = None,
         estimator: WindowEstimator | None = None,
         calibrations: SourceCalibrations | None = None,
+        calibration: Calibration | None = None,
     ) -> None:
         """``estimator``: the model's serving path, when one is already built (tracing takes a second);
-        ``calibrations``: the variance recalibrations (default: none, each source's own variance)."""
+        ``calibrations``: the variance recalibrations (default: none, each source's own variance);
+        ``calibration``: the sensors' calibration when known from before (then no protocol)."""
         self.settings = settings
         self.preset = PRESETS[settings.preset]
         if model.config.n_tokens != self.preset.n_tokens:
@@ -80,7 +83,7 @@ class DevicePipeline:
                              f"{self.preset.n_tokens}")  # fmt: skip
         self.front = StreamingFrontEnd(
             self.preset.segments, settings.imu_rate_hz, protocol_start_s=settings.protocol_start_s,
-            use_mag=settings.use_mag,
+            use_mag=settings.use_mag, calibration=calibration,
         )  # fmt: skip
         self.estimator = estimator or WindowEstimator(model)
         self.thigh = thigh
@@ -117,8 +120,8 @@ class DevicePipeline:
                         np.asarray(batch.acc, dtype=np.float64), mag)  # fmt: skip
         if self.front.calibration is None:
             return []
-        if self.next_frame == 0:  # the first frame after the protocol's moves
-            self.next_frame = math.ceil((self.front.facing_grid_s[-1] - self.settings.protocol_start_s) * MODEL_RATE_HZ)
+        if self.next_frame == 0:  # the first frame after the protocol's moves (or the cold start)
+            self.next_frame = math.ceil((self.front.ready_s - self.settings.protocol_start_s) * MODEL_RATE_HZ)
         newest = max(self.last_t_s.values())
         sounding = min(t for t in self.last_t_s.values() if t >= newest - self.settings.sensor_timeout_s)
         oldest_wanted = math.ceil((sounding - self.settings.max_catch_up_s - self.settings.protocol_start_s)

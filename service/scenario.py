@@ -38,11 +38,14 @@ def suit_batches(suit: SyntheticSuit, samples_per_batch: int, silences: tuple[Si
                 motion_s = stream.t_s - suit.motion_start_s
                 keep &= ~((motion_s >= silence.start_s) & (motion_s < silence.end_s))
         t_s, gyr, acc, mag = stream.t_s[keep], stream.gyr_rad_s[keep], stream.acc_m_s2[keep], stream.mag_ut[keep]
-        for k in range(0, len(t_s), samples_per_batch):
-            part = slice(k, k + samples_per_batch)
-            batch = ImuBatch(v=1, t=t_s[part].tolist(), gyr=gyr[part].tolist(), acc=acc[part].tolist(),
-                             mag=mag[part].tolist())  # fmt: skip
-            batches.append((segment, batch))
+        # a sensor that stops sends what it has: batches end at a silence
+        runs = np.split(np.arange(len(t_s)), np.flatnonzero(np.diff(np.flatnonzero(keep)) > 1) + 1)
+        for run in runs:
+            for k in range(0, len(run), samples_per_batch):
+                part = run[k : k + samples_per_batch]
+                batch = ImuBatch(v=1, t=t_s[part].tolist(), gyr=gyr[part].tolist(), acc=acc[part].tolist(),
+                                 mag=mag[part].tolist())  # fmt: skip
+                batches.append((segment, batch))
     return sorted(batches, key=lambda b: b[1].t[-1])
 
 

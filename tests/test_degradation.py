@@ -92,8 +92,8 @@ def test_upper_body_silent_degrades_to_the_thigh_estimator_and_recovers(walk, cl
     assert np.all(series.status[t_s < start] == clean_series.status[clean_t < start])
 
 
-def test_right_thigh_silent_says_no_input_and_recovers(walk):
-    t_s, _, series = _run(walk, (Silence(("r_thigh",), *SILENT_S),))
+def test_right_thigh_silent_says_no_input_and_recovers(walk, clean):
+    t_s, truth, series = _run(walk, (Silence(("r_thigh",), *SILENT_S),))
     start, end = SILENT_S
     silent = (t_s >= start + 0.3) & (t_s < end)
     # Both sources read the right thigh (AEPM's hip token is pelvis to thigh): nothing is measured.
@@ -102,8 +102,12 @@ def test_right_thigh_silent_says_no_input_and_recovers(walk):
     recovered = t_s >= end + 1.0
     assert set(series.status[recovered]) == {"ok"}
     assert np.max(series.fused.var_deg2[recovered]) < 0.1 * series.fused.var_deg2[silent][-1]
-    # Not asserted: the accuracy after the return. AEPM's estimate stays worse than in the clean
-    # run for the rest of the walk (docs/results/fusion.md, "Found along the way"), an open defect.
+    clean_t, clean_truth, clean_series = clean
+    settled, clean_settled = t_s >= end + 3.0, clean_t >= end + 3.0
+    for source in ("aepm", "fused"):  # the thigh's filter restarted and has converged again
+        assert _rmse(getattr(series, source).mean_deg[settled] - truth[settled]) <= (
+            _rmse(getattr(clean_series, source).mean_deg[clean_settled] - clean_truth[clean_settled]) + 1.0
+        )
 
 
 def test_thigh_estimates_stopping_leave_aepm_carrying_on(data_root):
@@ -124,3 +128,22 @@ def test_thigh_estimates_stopping_leave_aepm_carrying_on(data_root):
     truth = estimate.truth_deg
     assert _rmse(fused.fused.mean_deg[silent] - truth[silent]) <= _rmse(aepm.mean_deg[silent] - truth[silent]) + 0.5
     assert set(fused.status[t_s >= SILENT_S[1] + 0.1]) == {"ok"}
+
+
+@pytest.mark.parametrize("silent_s", [0.5, 5.0])
+def test_one_sensor_silent_degrades_at_once_and_recovers(walk, clean, silent_s):
+    """The left forearm stops for 0.5 s or 5 s: no frame without it is ``ok``, AEPM is back 0.5 s
+    after its return (a window of frames with every sensor), and the walk's accuracy with it."""
+    start = SILENT_S[0]
+    end = start + silent_s
+    t_s, truth, series = _run(walk, (Silence(("l_forearm",), start, end),))
+    without = (t_s >= start + 0.01) & (t_s < end)  # frames between its last sample and its next
+    assert set(series.status[without]) == {"degraded"}
+    assert np.all(np.isnan(series.aepm.mean_deg[without]))
+    back = t_s >= end + 0.5 + 0.03
+    assert set(series.status[back]) == {"ok"}
+    clean_t, clean_truth, clean_series = clean
+    settled, clean_settled = t_s >= end + 3.0, clean_t >= end + 3.0
+    assert _rmse(series.aepm.mean_deg[settled] - truth[settled]) <= (
+        _rmse(clean_series.aepm.mean_deg[clean_settled] - clean_truth[clean_settled]) + 1.0
+    )

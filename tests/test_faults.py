@@ -1,0 +1,174 @@
+"""Faults around a running daemon, over real Zenoh sessions: the replay killed and restarted, the
+daemon killed and restarted, the router restarted under a client-mode daemon. In each the
+estimates' status says what happens, nothing stale is published as ``ok``, and the service
+recovers by itself within the time stated here and in ``docs/wire-format.md``.
+
+One 20 s stretch of Human3.6M S5 walking (a synthetic suit) is cut at 8 s of motion.
+"""
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import zenoh
+
+from aepm.weights import default_weights, load_model
+from imu_pose.datasets import describe
+from imu_pose.noise import NOISE_PROFILES
+from imu_pose.presets import PRESETS
+from imu_pose.recording import load_recording
+from imu_pose.synthetic import synthesize
+from service.daemon import Daemon
+from service.messages import KneeEstimate
+from service.replay import ReplayMessage, replay_messages
+from service.settings import load_settings
+from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
+from tests.test_service import _free_port
+
+CUT_S = 8.0  # motion time at which the faults happen
+FAST = {"max_queue_age_s": 60.0, "input_timeout_s": 0.3}  # replays here outrun real time: nothing is stale
+
+
+@pytest.fixture(scope="module")
+def walk(data_root):
+    file = describe(data_root / "h36m/S5/walking_1.txt.xz")
+    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+    motion = recording.motion
+    recording = replace(recording, motion=replace(motion, local_quats=motion.local_quats[:1000],
+                        translations_m=motion.translations_m[:1000], raw_expmap=None))  # fmt: skip
+    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+    messages = [m for m in replay_messages("fault", suit, recording, 5) if "/imu/" in m.key]
+    cut_s = suit.motion_start_s + CUT_S
+    return {"model": load_model(default_weights("full")), "messages": messages, "cut_s": cut_s,
+            "suit": suit}  # fmt: skip
+
+
+class _Bench:
+    """A daemon (or a client of a router) with a publisher and a subscriber on loopback."""
+
+    def __init__(self, model, mode: str = "peer", endpoint: str | None = None, **settings) -> None:
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{_free_port()}"
+        where = {"listen": [self.endpoint]} if mode == "peer" else {"mode": "client", "connect": [self.endpoint]}
+        self.daemon = Daemon(load_settings(device="fault", **where, **settings), model)
+        self.session = (open_session("peer", [EPHEMERAL_LOOPBACK], [self.endpoint]) if mode == "peer"
+                        else open_session("client", [], [self.endpoint]))  # fmt: skip
+        self.estimates: list[KneeEstimate] = []
+        self.subscriber = self.session.declare_subscriber(
+            "kneestream/fault/knee/estimate",
+            lambda s: self.estimates.append(KneeEstimate.model_validate_json(s.payload.to_bytes())),
+        )
+        time.sleep(1.0)
+
+    def send(self, messages: list[ReplayMessage]) -> None:
+        for message in messages:
+            self.session.put(message.key, message.payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.drain()
+
+    def drain(self) -> None:
+        """Wait until the daemon has taken every message sent."""
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (self.daemon.status("fault")["queued"] or not self.estimates):
+            time.sleep(0.1)
+        time.sleep(0.3)
+
+    def close(self) -> dict:
+        status = self.daemon.status("fault")
+        self.subscriber.undeclare()
+        self.session.close()
+        self.daemon.close()
+        return status
+
+
+def _clean(walk) -> list[KneeEstimate]:
+    bench = _Bench(walk["model"], **{**FAST, "input_timeout_s": 30.0})
+    bench.send(walk["messages"])
+    bench.close()
+    return [e for e in bench.estimates if e.status != "calibrating"]
+
+
+@pytest.fixture(scope="module")
+def clean(walk):
+    return _clean(walk)
+
+
+def _first_ok_after(estimates: list[KneeEstimate], t_s: float) -> float:
+    return next(e.t for e in estimates if e.t >= t_s and e.status == "ok") - t_s
+
+
+def test_a_restarted_replay_moves_the_clock_and_recalibrates(walk, clean):
+    """Killed at 8 s of motion, silent a while, restarted from its beginning (time 0 again)."""
+    before = [m for m in walk["messages"] if m.t_s < walk["cut_s"]]
+    bench = _Bench(walk["model"], **FAST)
+    bench.send(before)
+    time.sleep(0.6)  # silence: the daemon says no_input
+    n_before = len(bench.estimates)
+    bench.send(walk["messages"])
+    status = bench.close()
+    quiet = [e for e in bench.estimates[:n_before] if e.status == "no_input"]
+    again = bench.estimates[n_before:]
+    assert quiet and all(e.var_deg2 >= 1e4 for e in quiet)
+    assert status["counters"]["clock_restarts"] == 1
+    assert again[0].status == "calibrating"  # a new protocol on the new clock
+    # (no_input where this process's replay paused for over 0.3 s: the GIL)
+    estimating = [e for e in again if e.status not in ("calibrating", "no_input")]
+    # The new clock's stream is the clean run's, from its first sample: the same estimates.
+    assert [e.t for e in estimating] == [e.t for e in clean]
+    assert np.abs(np.array([e.angle_deg for e in estimating]) - [e.angle_deg for e in clean]).max() < 1e-4
+
+
+def test_a_restarted_daemon_resumes_on_the_kept_calibration(walk, clean, tmp_path):
+    before = [m for m in walk["messages"] if m.t_s < walk["cut_s"]]
+    after = [m for m in walk["messages"] if m.t_s >= walk["cut_s"]]
+    first = _Bench(walk["model"], **FAST, state_dir=tmp_path)
+    first.send(before)
+    first.close()  # as good as killed: the calibration was kept when it was made
+    assert (tmp_path / "fault.calibration.json").is_file()
+    second = _Bench(walk["model"], **FAST, state_dir=tmp_path)
+    second.send(after)
+    status = second.close()
+    assert status["counters"]["calibrations_resumed"] == 1
+    resumed = second.estimates
+    assert all(e.status != "calibrating" for e in resumed)
+    start_s = after[0].t_s
+    # Recovery: the filters converge (0.8 s), then AEPM's window fills (0.5 s).
+    assert _first_ok_after(resumed, start_s) <= 1.4
+    reference = {round(e.t * 50): e.angle_deg for e in clean}
+    settled = [(e.angle_deg, reference[round(e.t * 50)]) for e in resumed
+               if e.t > start_s + 3.0 and e.status == "ok"]  # fmt: skip
+    assert len(settled) > 200
+    difference = np.array([a - b for a, b in settled])
+    assert np.sqrt(np.mean(difference**2)) < 3.0  # as the clean run, once its filters agree again
+
+
+def test_a_restarted_daemon_without_a_kept_calibration_never_says_ok(walk):
+    """Mid-walk there is no still pose to calibrate on: it says so, and publishes no angle as ok."""
+    after = [m for m in walk["messages"] if m.t_s >= walk["cut_s"]]
+    bench = _Bench(walk["model"], **FAST)
+    bench.send(after)
+    status = bench.close()
+    assert status["counters"]["rejected_calibration_refused"] >= 1
+    assert {e.status for e in bench.estimates} == {"calibrating"}
+
+
+def test_a_restarted_router_loses_the_outage_only(walk, clean):
+    """Daemon and sensors are clients of a router, which restarts: 2 s of samples are lost."""
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    router = open_session("router", [endpoint], [])
+    bench = _Bench(walk["model"], mode="client", endpoint=endpoint, **FAST)
+    bench.send([m for m in walk["messages"] if m.t_s < walk["cut_s"]])
+    router.close()
+    time.sleep(1.0)
+    router = open_session("router", [endpoint], [])
+    time.sleep(1.0)  # the clients reconnect
+    resume_s = walk["cut_s"] + 2.0
+    bench.send([m for m in walk["messages"] if m.t_s >= resume_s])
+    status = bench.close()
+    router.close()
+    assert status["frames_skipped"] > 0  # the outage is not published after the fact
+    after = [e for e in bench.estimates if e.t >= resume_s and e.status != "no_input"]
+    assert after and _first_ok_after(after, resume_s) <= 0.6  # AEPM's window fills again
+    assert all(e.status != "ok" for e in bench.estimates if walk["cut_s"] + 0.2 < e.t < resume_s)
+    reference = {round(e.t * 50): e.angle_deg for e in clean}
+    late = [e.angle_deg - reference[round(e.t * 50)] for e in after if e.t > resume_s + 2.0 and e.status == "ok"]
+    assert len(late) > 100 and np.sqrt(np.mean(np.square(late))) < 3.0
