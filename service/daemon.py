@@ -40,7 +40,7 @@ from service.calibration_store import CalibrationStore
 from service.inbox import Inbound, Inbox
 from service.messages import ImuBatch, KneeEstimate, parse_imu_batch
 from service.pipeline import DevicePipeline, PendingFrame, PipelineSettings
-from service.sensor_clock import SensorClockWatch
+from service.sensor_clock import LEAD_TOLERANCE_S, SensorClockWatch, SensorOffsets
 from service.settings import DEVICE_NAME, ServeSettings
 from service.zenoh_session import open_session
 
@@ -72,6 +72,10 @@ class DeviceState:
     heard_s: dict[str, float] = field(default_factory=dict)  # per sensor, its last accepted batch's arrival
     may_resume: bool = True  # on a kept calibration: at this daemon's first clock only
     kept: DevicePipeline | None = None  # the pipeline whose calibration is kept
+    offsets: SensorOffsets | None = None  # per sensor clock corrections, of the current pipeline
+    resyncing: set[str] = field(default_factory=set)  # after drops or a silence: not yet heard again
+    last_heard_s: float = -float("inf")  # any accepted batch's arrival
+    dropped_seen: int = 0  # of the inbox's drops for this device
     logged_s: dict[str, float] = field(default_factory=dict)
 
     def state(self, quiet: bool) -> str:
@@ -231,10 +235,34 @@ class Daemon:
             if watch.discarded > discarded:
                 device.counters["rejected_off_clock"] += watch.discarded - discarded
             return self._on_new_clock(device, batches, item.received_s)
+        self._check_resync(device, item.received_s)
+        batch = device.offsets.corrected(item.segment, batch)  # type: ignore[union-attr]
         if (reason := self._off_clock(device, item.segment, batch, item.received_s)) is not None:
             self._reject(device, reason, f"{item.segment} batch at {batch.t[0]} s")
+            if reason == "out_of_order":
+                device.offsets.went_back.add(item.segment)  # type: ignore[union-attr]
+            self._observe_lead(device, item.segment, batch)
             return self._on_new_clock(device, device.clock.offer(item.segment, batch), item.received_s)
+        if item.segment in device.offsets.went_back:  # type: ignore[union-attr]
+            self._observe_lead(device, item.segment, batch)  # behind after going back: watched on
         return self._advance(device, item.segment, batch, item.received_s)
+
+    def _check_resync(self, device: DeviceState, received_s: float) -> None:
+        """After messages dropped or a silence of the device, every sensor's next batch is taken as
+        it comes (no "ahead" check): they come back one after the other, each ahead of the rest."""
+        dropped = self._inbox.dropped_of(device.name) + device.counters["dropped_overload"]
+        if dropped != device.dropped_seen or received_s - device.last_heard_s > self.settings.input_timeout_s:
+            device.resyncing = set(self.preset.segments)
+            device.dropped_seen = dropped
+
+    def _observe_lead(self, device: DeviceState, segment: str, batch: ImuBatch) -> None:
+        offsets, pipeline = device.offsets, device.pipeline
+        assert offsets is not None and pipeline is not None
+        lead = offsets.lead_s(segment, batch, pipeline.last_t_s)
+        if lead is not None and (offset := offsets.observe(segment, batch, lead)) is not None:
+            device.counters["clock_corrections"] += 1
+            log.warning(json.dumps({"event": "clock_corrected", "device": device.name, "sensor": segment,
+                                    "offset_s": offset}))  # fmt: skip
 
     def _off_clock(self, device: DeviceState, segment: str, batch: ImuBatch, received_s: float) -> str | None:
         last_t_s = device.pipeline.last_t_s  # type: ignore[union-attr]
@@ -244,6 +272,10 @@ class Daemon:
                   for s, t in last_t_s.items() if s != segment and s in device.heard_s]  # fmt: skip
         if others and batch.t[-1] > max(others) + MAX_AHEAD_S:
             return "future"
+        if segment not in device.resyncing:
+            lead = SensorOffsets.lead_s(segment, batch, last_t_s)
+            if lead is not None and lead > LEAD_TOLERANCE_S:
+                return "ahead"
         return None
 
     def _on_new_clock(self, device: DeviceState, batches: list[tuple[str, ImuBatch]] | None,
@@ -267,6 +299,7 @@ class Daemon:
         device.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator, self.calibrations, kept)
         device.kept = device.pipeline if kept is not None else None
         device.last_estimate, device.heard_s, device.last_calibrating_t_s = None, {}, -float("inf")
+        device.offsets, device.resyncing = SensorOffsets(config.imu_rate_hz), set()
         device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S)
         pending = []
         for segment, batch in batches:
@@ -288,7 +321,8 @@ class Daemon:
             self._reject(device, str(error).split(":", 1)[0], str(error))
             return []
         device.counters["accepted"] += 1
-        device.heard_s[segment] = received_s
+        device.heard_s[segment] = device.last_heard_s = received_s
+        device.resyncing.discard(segment)
         if self.store and pipeline.front.calibration is not None and device.kept is not pipeline:
             self.store.save(device.name, pipeline.front.calibration)
             device.kept = pipeline

@@ -10,6 +10,7 @@ lost. Scattered bad time stamps never make such tracks; they are counted and dro
 """
 
 import math
+import statistics
 from dataclasses import dataclass, field
 
 from service.messages import ImuBatch
@@ -93,3 +94,60 @@ class SensorClockWatch:
     @property
     def n_batches(self) -> int:
         return sum(len(t.batches) for tracks in self.tracks.values() for t in tracks)
+
+
+LEAD_TOLERANCE_S = 0.2  # a sensor further ahead of (or behind) the others is on a clock of its own
+OFFSET_SPAN_S = 0.5  # its lead must hold this long (its own sensor time) to be corrected
+OFFSET_SPREAD_S = 0.06  # ... and vary by less than this (one 5-sample batch of jitter)
+MAX_OFFSET_S = 60.0  # a lead beyond is garbage, not a clock
+
+
+class SensorOffsets:
+    """One sensor whose clock jumped or drifted away from the others', put back on theirs.
+
+    A batch's lead is its newest time stamp minus the median of the other sensors' newest. Sensors
+    of one device send together, so the lead stays within a batch's length of zero. The daemon
+    refuses a batch ahead by more than ``LEAD_TOLERANCE_S`` (it must not drag the device's clock)
+    and one whose time went backwards (out of order), and shows it here; when a sensor's refused
+    batches lead steadily by the same amount for ``OFFSET_SPAN_S`` of its own time, its time
+    stamps are shifted by that lead (whole sample periods) from then on. The device says
+    ``degraded`` meanwhile. A sensor merely behind is not moved: late delivery looks the same as
+    a slow clock, and shifting a late sensor would misplace its samples; it stays silent. One whose
+    time went backwards is: its batches are watched, refused or not, until it is back.
+    """
+
+    def __init__(self, rate_hz: float) -> None:
+        self.rate_hz = rate_hz
+        self.offset_s: dict[str, float] = {}
+        self._leads: dict[str, list[tuple[float, float]]] = {}  # per sensor: (its t, lead) beyond tolerance
+        self.went_back: set[str] = set()  # sensors whose time stamps went backwards, until put back
+
+    def corrected(self, segment: str, batch: ImuBatch) -> ImuBatch:
+        offset = self.offset_s.get(segment, 0.0)
+        return batch if offset == 0.0 else batch.model_copy(update={"t": [t - offset for t in batch.t]})
+
+    @staticmethod
+    def lead_s(segment: str, batch: ImuBatch, newest_s: dict[str, float]) -> float | None:
+        """The batch's lead over the median of the other sensors' newest samples (None: too few)."""
+        others = [t for s, t in newest_s.items() if s != segment and t > -math.inf]
+        return batch.t[-1] - statistics.median(others) if len(others) >= 2 else None
+
+    def observe(self, segment: str, batch: ImuBatch, lead_s: float) -> float | None:
+        """Record a (corrected) batch's lead; returns the new offset when one has just been adopted."""
+        leads = self._leads.setdefault(segment, [])
+        if not LEAD_TOLERANCE_S < abs(lead_s) <= MAX_OFFSET_S:
+            leads.clear()
+            self.went_back.discard(segment)
+            return None
+        leads.append((batch.t[-1], lead_s))
+        values = [lead for _, lead in leads]
+        if max(values) - min(values) > OFFSET_SPREAD_S:  # not steady: start again from this one
+            del leads[:-1]
+            return None
+        if leads[-1][0] - leads[0][0] < OFFSET_SPAN_S:
+            return None
+        step = round(statistics.median(values) * self.rate_hz) / self.rate_hz
+        self.offset_s[segment] = self.offset_s.get(segment, 0.0) + step
+        leads.clear()
+        self.went_back.discard(segment)
+        return self.offset_s[segment]

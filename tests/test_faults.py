@@ -6,6 +6,7 @@ recovers by itself within the time stated here and in ``docs/wire-format.md``.
 One 20 s stretch of Human3.6M S5 walking (a synthetic suit) is cut at 8 s of motion.
 """
 
+import json
 import time
 from dataclasses import replace
 
@@ -172,3 +173,47 @@ def test_a_restarted_router_loses_the_outage_only(walk, clean):
     reference = {round(e.t * 50): e.angle_deg for e in clean}
     late = [e.angle_deg - reference[round(e.t * 50)] for e in after if e.t > resume_s + 2.0 and e.status == "ok"]
     assert len(late) > 100 and np.sqrt(np.mean(np.square(late))) < 3.0
+
+
+def _retimed(messages: list[ReplayMessage], segment: str, from_s: float, retime) -> list[ReplayMessage]:
+    """The messages, with ``segment``'s time stamps from ``from_s`` on mapped by ``retime``."""
+    out = []
+    for message in messages:
+        if message.key.endswith(f"/{segment}") and message.t_s >= from_s:
+            body = json.loads(message.payload)
+            body["t"] = [float(retime(t)) for t in body["t"]]
+            message = replace(message, payload=json.dumps(body))
+        out.append(message)
+    return out
+
+
+@pytest.mark.parametrize("jump_s", [0.5, -0.5, 3.0])
+def test_a_sensor_clock_that_jumps_is_put_back(walk, clean, jump_s):
+    """The left forearm's clock jumps at 8 s of motion: its batches are refused (ahead, or out of
+    order) and the device is degraded until its offset has held for 0.5 s; then it is corrected."""
+    cut_s = walk["cut_s"]
+    bench = _Bench(walk["model"], **FAST)
+    bench.send(_retimed(walk["messages"], "l_forearm", cut_s, lambda t: t + jump_s))
+    status = bench.close()
+    assert status["counters"]["clock_corrections"] == 1 and "clock_restarts" not in status["counters"]
+    estimates = [e for e in bench.estimates if e.status != "no_input"]
+    assert all(e.status != "ok" for e in estimates if cut_s + 0.05 < e.t < cut_s + 0.5)
+    assert _first_ok_after(estimates, cut_s) <= 0.5 + 0.1 + 0.5 + 0.1  # held 0.5 s, window 0.5 s
+    reference = {round(e.t * 50): e.angle_deg for e in clean}
+    late = [e.angle_deg - reference[round(e.t * 50)] for e in estimates if e.t > cut_s + 3.0 and e.status == "ok"]
+    assert len(late) > 300 and np.sqrt(np.mean(np.square(late))) < 1.0
+
+
+def test_a_sensor_clock_that_runs_fast_is_put_back_in_steps(walk, clean):
+    """Its clock gains 3 % from 8 s of motion on (0.36 s over the remaining 12 s)."""
+    cut_s = walk["cut_s"]
+    bench = _Bench(walk["model"], **FAST)
+    bench.send(_retimed(walk["messages"], "l_forearm", cut_s, lambda t: cut_s + (t - cut_s) * 1.03))
+    status = bench.close()
+    assert status["counters"]["clock_corrections"] >= 1
+    estimates = [e for e in bench.estimates if e.status != "no_input"]
+    last = estimates[-50:]
+    assert {e.status for e in last} == {"ok"}  # on the others' clock again at the end
+    reference = {round(e.t * 50): e.angle_deg for e in clean}
+    late = [e.angle_deg - reference[round(e.t * 50)] for e in estimates if e.t > cut_s and e.status == "ok"]
+    assert np.sqrt(np.mean(np.square(late))) < 3.0
