@@ -1,6 +1,7 @@
 """Saving and loading trained AEPM models: plain tensors and a config, never pickled code."""
 
 import hashlib
+import pickle
 from pathlib import Path
 
 import torch
@@ -23,7 +24,7 @@ def load_model(path: str | Path) -> AEPM:
         saved = torch.load(path, weights_only=True, map_location="cpu")
         model = AEPM(AEPMConfig(**saved["config"]))
         model.load_state_dict(saved["model"])
-    except (RuntimeError, KeyError, TypeError, ValueError) as error:
+    except (RuntimeError, KeyError, TypeError, ValueError, pickle.UnpicklingError) as error:  # no code runs
         raise ValueError(f"{path}: not an AEPM weights file ({str(error).splitlines()[0][:120]})") from None
     return model.eval()
 

@@ -6,6 +6,7 @@ and calibration errors offset them (``angle_offset_deg``, one sigma per angle).
 """
 
 import json
+import pickle
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -117,7 +118,14 @@ def train_thigh(settings: ThighTrainSettings) -> dict:
 
 
 def load_thigh(path: str | Path) -> ThighRegressor:
-    saved = torch.load(path, weights_only=True, map_location="cpu")
-    model = ThighRegressor(ThighConfig(**saved["config"]))
-    model.load_state_dict(saved["model"])
+    """An eval-mode thigh estimator; ValueError (one line) for anything but such a weights file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such weights file")
+    try:
+        saved = torch.load(path, weights_only=True, map_location="cpu")  # tensors and plain data only
+        model = ThighRegressor(ThighConfig(**saved["config"]))
+        model.load_state_dict(saved["model"])
+    except (RuntimeError, KeyError, TypeError, ValueError, pickle.UnpicklingError) as error:
+        raise ValueError(f"{path}: not a thigh-estimator weights file ({str(error).splitlines()[0][:120]})") from None
     return model.eval()

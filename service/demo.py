@@ -98,10 +98,12 @@ def run_demo(data_root: Path | None, out_dir: Path, recording: Path | None = Non
                     rmse = last.get("running_rmse_deg")
                     print(f"  t {last['t']:6.1f} s  {last['status']:<11}  knee {last['angle_deg']:6.1f} deg"
                           + (f"  running RMSE {rmse:5.2f} deg" if rmse is not None else ""), flush=True)  # fmt: skip
-            while True:  # the daemon may still be working through its queue: wait until it goes quiet
+            while True:  # the daemon may still be working through its queue: until it says no_input
                 try:
                     estimates.append(json.loads(lines.get(timeout=3.0)))
                 except queue.Empty:
+                    break
+                if estimates[-1]["status"] == "no_input":
                     break
         finally:
             for process in (listen, serve):
@@ -111,7 +113,7 @@ def run_demo(data_root: Path | None, out_dir: Path, recording: Path | None = Non
 
 
 def _report(estimates: list[dict], out_dir: Path, name: str, codes: list[int], log_path: Path) -> int:
-    scored = [e for e in estimates if "truth_deg" in e]
+    scored = [e for e in estimates if "truth_deg" in e and e["status"] != "no_input"]
     if not scored:
         print(f"kneestream demo: no estimates against the truth arrived (daemon log: {log_path})", file=sys.stderr)
         return 1

@@ -13,18 +13,31 @@ EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"
 
 
 def open_session(mode: str, listen: list[str], connect: list[str], config_file: Path | None = None) -> zenoh.Session:
-    """A Zenoh session; close it explicitly (an open session with callbacks hangs at exit).
+    """A Zenoh session; close it explicitly (an open session with callbacks hangs at exit)."""
+    return zenoh.open(session_config(mode, listen, connect, config_file))
 
-    ``config_file``: a Zenoh JSON5 configuration for what kneestream does not set itself (TLS
-    certificates, access control, authentication); mode, endpoints and scouting are set over it.
-    """
+
+def session_config(mode: str, listen: list[str], connect: list[str], config_file: Path | None = None) -> zenoh.Config:
+    """``config_file``: a Zenoh JSON5 configuration for what kneestream does not set itself (TLS
+    certificates, access control, authentication); mode, endpoints and scouting are set over it,
+    so multicast scouting stays off whatever the file says."""
     try:
         config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     except zenoh.ZError as error:
-        raise ValueError(f"{config_file}: not a Zenoh configuration: {str(error).split(' at /')[0]}") from None
+        raise ValueError(f"{config_file}: not a Zenoh configuration: {_one_line(str(error))}") from None
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
     if mode != "client":  # a client reaches the network through its router only
         config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
-    return zenoh.open(config)
+    return config
+
+
+def _one_line(zenoh_error: str) -> str:
+    """Zenoh's parse errors span lines (a caret under the place) and end with the source file of
+    the Zenoh build that raised them: the position and the reason, on one line."""
+    text = zenoh_error.split(" at /")[0]
+    lines = [line.strip() for line in text.splitlines()]
+    where = next((line.removeprefix("-->").strip() for line in lines if line.startswith("-->")), "")
+    reason = next((line.removeprefix("=").strip() for line in lines if line.startswith("=")), lines[0] if lines else "")
+    return f"{reason} (line:column {where})" if where else reason
