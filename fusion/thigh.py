@@ -78,8 +78,13 @@ class ThighRegressor(nn.Module):
     @torch.no_grad()
     def estimate_window(self, window: np.ndarray) -> tuple[float, float]:
         """One (W, 3) window of raw features -> knee flexion mean (deg) and variance (deg²)."""
-        mean, logvar = self(torch.from_numpy(np.ascontiguousarray(window, dtype=np.float32))[None])
-        return float(mean[0]), float(torch.exp(logvar[0]))
+        return self.estimate_windows(window[None])[0]
+
+    @torch.no_grad()
+    def estimate_windows(self, windows: np.ndarray) -> list[tuple[float, float]]:
+        """(B, W, 3) windows (several devices') -> B (mean deg, variance deg²), in one pass."""
+        mean, logvar = self(torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32)))
+        return list(zip(mean.tolist(), torch.exp(logvar).tolist(), strict=True))
 
 
 def feature_windows(features: np.ndarray, n_frames: int) -> np.ndarray:

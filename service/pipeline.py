@@ -59,7 +59,7 @@ class PendingFrame:
 
     t_s: float
     window: np.ndarray | None  # (F, T, C) AEPM's input; None when a sensor of the preset is silent
-    thigh: RawEstimate | None
+    thigh_window: np.ndarray | None  # (W, 3) the thigh estimator's; None without it or its sensor
     received_s: float  # arrival (perf_counter) of the message that completed the frame
 
 
@@ -102,7 +102,11 @@ class DevicePipeline:
     def push(self, segment: str, batch: ImuBatch, received_s: float | None = None) -> list[KneeEstimate]:
         """One sensor's batch; returns the estimates of the frames it completes."""
         frames = self.advance(segment, batch, time.perf_counter() if received_s is None else received_s)
-        estimates = (self.finish(f, None if f.window is None else self.estimator(f.window)) for f in frames)
+        estimates = []
+        for frame in frames:
+            samples = None if frame.window is None else self.estimator(frame.window)
+            thigh = None if frame.thigh_window is None else self.thigh.estimate_window(frame.thigh_window)  # type: ignore[union-attr]
+            estimates.append(self.finish(frame, samples, None if thigh is None else RawEstimate(*thigh)))
         return [e for e in estimates if e is not None]
 
     def advance(self, segment: str, batch: ImuBatch, received_s: float) -> list[PendingFrame]:
@@ -151,28 +155,28 @@ class DevicePipeline:
         else:
             self.window.clear()  # a window of stale frames is no window: 25 fresh ones again
         window = np.stack(self.window) if len(self.window) == self.window.maxlen else None
-        thigh = None
+        thigh_window = None
         if self.thigh is not None:
             if present["r_thigh"]:
                 self.thigh_window.append(thigh_features(orientations.rotation("r_thigh"), MODEL_RATE_HZ)[-1])
             else:
                 self.thigh_window.clear()
             if len(self.thigh_window) == self.thigh_window.maxlen:
-                thigh = RawEstimate(*self.thigh.estimate_window(np.stack(self.thigh_window)))
-        return PendingFrame(t_s, window, thigh, received_s)
+                thigh_window = np.stack(self.thigh_window)
+        return PendingFrame(t_s, window, thigh_window, received_s)
 
-    def finish(self, frame: PendingFrame, samples: np.ndarray | None) -> KneeEstimate | None:
-        """The frame's estimate from AEPM's (N, C) knee-token samples (None without a window);
-        None before the first frame with an estimate from either source."""
+    def finish(self, frame: PendingFrame, samples: np.ndarray | None, thigh: RawEstimate | None) -> KneeEstimate | None:
+        """The frame's estimate from AEPM's (N, C) knee-token samples (None without a window) and the
+        thigh estimator's (None without its window); None before the first frame with either."""
         aepm = None
         if samples is not None:
             flexion = flexion_from_knee_token(samples, self.settings.preset)
             mean = float(flexion_from_knee_token(samples.mean(axis=0, keepdims=True), self.settings.preset)[0])
             aepm = RawEstimate(mean, max(float(flexion.std()), MIN_STD_DEG) ** 2)
-        if aepm is None and frame.thigh is None and not self.publishing:
+        if aepm is None and thigh is None and not self.publishing:
             return None
         self.publishing = True
-        step = self.fusion.step(frame.t_s, aepm, frame.thigh)
+        step = self.fusion.step(frame.t_s, aepm, thigh)
         fused = step.fused
         return KneeEstimate(
             t=frame.t_s, angle_deg=fused.angle_deg, var_deg2=fused.var_deg2, aepm=_message(step.aepm),
