@@ -8,6 +8,7 @@ whole recordings through it (evaluation), so both give the same numbers.
 """
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -53,11 +54,13 @@ class _SensorTrack:
     def run(self, t_s: np.ndarray, gyr: np.ndarray, acc: np.ndarray, mag: np.ndarray | None) -> None:
         # A gap may fall inside a batch too (a sensor that buffers across a dropout): the filter,
         # which assumes the nominal sample period, must not integrate across it.
-        for part in np.split(np.arange(len(t_s)), np.flatnonzero(np.diff(t_s) > GAP_S) + 1):
-            if not self.times or t_s[part[0]] - self.last_t_s > GAP_S:  # a gap, or a cold start
+        bounds = [0, *(np.flatnonzero(np.diff(t_s) > GAP_S) + 1).tolist(), len(t_s)]
+        for start, end in pairwise(bounds):
+            part = slice(start, end)
+            if not self.times or t_s[start] - self.last_t_s > GAP_S:  # a gap, or a cold start
                 if self.times:
                     self.filter.restart()
-                self.resumed_s = float(t_s[part[0]]) + self.filter.settings.restart_settle_s
+                self.resumed_s = float(t_s[start]) + self.filter.settings.restart_settle_s
             self.times.append(t_s[part])
             self.wxyz.append(self.filter.update_batch(gyr[part], acc[part], None if mag is None else mag[part]))
 

@@ -4,10 +4,8 @@ Zenoh delivers messages on its own threads; the callbacks only put them in a bou
 their time of arrival (a payload over the size limit is counted and not even read), and one worker
 thread validates and processes them in arrival order (the filters and the model keep state).
 Every rejected message is counted by reason, per device, and logged (rate-limited), and never
-reaches the output. The frames a pass of the worker completes, on every device, go to a second
-thread that runs AEPM and the thigh estimator once on all their windows, then fuses and publishes
-each frame in order: torch lets go of the interpreter while it computes, so the next pass's
-filters run meanwhile, on the other core.
+reaches the output. Each pass of the worker runs AEPM once on the windows of every device whose
+frames completed, then publishes their estimates.
 
 A device's sensor clock is the one most of its sensors agree on (``service.sensor_clock``): a
 pipeline starts on it, with the calibration protocol; a batch off it is refused (``out_of_order``,
@@ -22,7 +20,6 @@ at 10 Hz until it sends again.
 
 import json
 import logging
-import queue
 import re
 import threading
 import time
@@ -106,16 +103,12 @@ class Daemon:
         self.estimator = WindowEstimator(model, served)  # built once: new calibrations reuse it
         self.devices: dict[str, DeviceState] = {}
         self._lock = threading.Lock()  # the worker's state, against status queries
-        self._frames_waiting = 0  # frames handed to the model thread, not yet published
         self.counters: Counter[str] = Counter()  # of messages no device may own
         # with magnetometers only: without, each filter's heading starts anywhere
         self.store = (CalibrationStore(settings.state_dir, settings.sensors, settings.calibration_max_age_s)
                       if settings.state_dir and settings.use_mag else None)  # fmt: skip
         self._inbox = Inbox(settings.max_queued_messages, settings.max_queue_age_s)
         self._worker = threading.Thread(target=self._work, name="kneestream-worker", daemon=True)
-        # passes waiting for the model; a few at most, then the worker waits (and the inbox drops)
-        self._passes: queue.Queue[list[tuple[DeviceState, DevicePipeline, PendingFrame]] | None] = queue.Queue(4)
-        self._estimator = threading.Thread(target=self._estimate_passes, name="kneestream-model", daemon=True)
         self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config)
         self._publishers: dict[str, zenoh.Publisher] = {}
         if not self.any_device:
@@ -132,7 +125,6 @@ class Daemon:
             if key != "*":
                 self._entities.append(self.session.liveliness().declare_token(f"kneestream/{key}/alive"))
         self._worker.start()
-        self._estimator.start()
         started = {"event": "serving", "devices": settings.served, "sensors": settings.sensors,
                    "mode": settings.mode, "listen": settings.listen, "connect": settings.connect}  # fmt: skip
         log.info(json.dumps(started))
@@ -165,12 +157,11 @@ class Daemon:
             counters = dict(state.counters) if state else {}
             device_state = state.state(self._quiet(name)) if state else "no_input"
             skipped = state.pipeline.frames_skipped if state and state.pipeline else 0
-            frames_waiting = self._frames_waiting
         if dropped := self._inbox.dropped_of(name):
             counters["dropped_overload"] = counters.get("dropped_overload", 0) + dropped
         return {
             "v": 1, "device": name, "sensors": self.settings.sensors, "state": device_state,
-            "counters": counters, "queued": len(self._inbox) + frames_waiting, "model": self.model.config.as_dict(),
+            "counters": counters, "queued": len(self._inbox), "model": self.model.config.as_dict(),
             "thigh": self.thigh is not None, "variance_calibrated": self.calibrations is not None,
             "frames_skipped": skipped,
         }  # fmt: skip
@@ -210,17 +201,9 @@ class Daemon:
                         self._stale(item.device)  # it waited in this pass: as in the inbox, dropped
                         continue
                     pending += self._accept(item)
-            if pending:
-                with self._lock:
-                    self._frames_waiting += len(pending)
-                self._passes.put(pending)
+            self._estimate(pending)
             with self._lock:
                 self._watch_inputs()
-        self._passes.put(None)
-
-    def _estimate_passes(self) -> None:
-        while (pending := self._passes.get()) is not None:
-            self._estimate(pending)
 
     def _accept(self, item: Inbound) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:
         device = self._device(item.device)
@@ -350,7 +333,9 @@ class Daemon:
 
     def _estimate(self, pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]]) -> None:
         """AEPM and the thigh estimator once on every window of the pass, then each frame's fusion
-        and publication in order."""
+        and publication in order. (The model in a thread of its own, overlapping the next pass's
+        filters, was slower: 12 against 9 ms p99 for one device, 40 against 25 for two; the
+        hand-over and the interpreter lock cost more than the overlap gave.)"""
         windows = [frame.window for _, _, frame in pending if frame.window is not None]
         samples = iter(self.estimator.batch(np.stack(windows)) if windows else ())
         thigh_windows = [frame.thigh_window for _, _, frame in pending if frame.thigh_window is not None]
@@ -359,7 +344,6 @@ class Daemon:
             aepm = None if frame.window is None else next(samples)
             thigh = None if frame.thigh_window is None else RawEstimate(*next(thighs))
             with self._lock:
-                self._frames_waiting -= 1
                 estimate = pipeline.finish(frame, aepm, thigh)
                 if estimate is None or pipeline is not device.pipeline:
                     continue
@@ -399,7 +383,6 @@ class Daemon:
         """Finish the queued messages, then undeclare everything and close the session."""
         self._inbox.close()
         self._worker.join(timeout=5.0)
-        self._estimator.join(timeout=5.0)
         for entity in (*self._entities, *self._publishers.values()):
             entity.undeclare()
         self.session.close()
