@@ -11,6 +11,7 @@
 
     python bench/service_latency.py                       # one device, peer to peer and through a router
     python bench/service_latency.py --devices 1,2,4,6,8   # capacity: the largest count with no drop, p99 <= 20 ms
+    python bench/service_latency.py --devices 2,4 --daemons 2   # one daemon per core, devices shared out
 
 Sensors batch ``--samples-per-message`` samples per message (2: one message per sensor per model
 frame). This script's own publishing shares the 2 cores with the daemon.
@@ -52,7 +53,7 @@ def _free_endpoint() -> str:
         return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
-def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool) -> dict:
+def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool, n_daemons: int = 1) -> dict:
     file = describe(default_data_root() / "h36m/S5/walking_1.txt.xz")
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     n = round(motion_s * recording.motion.rate_hz)
@@ -73,10 +74,14 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool)
         where = ["--mode", "client", "--connect", endpoint]
     else:
         where = ["--listen", endpoint]
-    serve = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--devices", ",".join(devices), *where],
-                             stderr=subprocess.PIPE, text=True)  # fmt: skip
-    while '"event": "serving"' not in serve.stderr.readline():
-        pass
+    serves = []
+    for k in range(n_daemons):  # each daemon its share of the devices (a peer listens on its own port)
+        mine = devices[k::n_daemons]
+        own = where if router or k == 0 else ["--listen", _free_endpoint(), "--connect", endpoint]
+        serves.append(subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--devices", ",".join(mine),
+                                        *own], stderr=subprocess.PIPE, text=True))  # fmt: skip
+        while '"event": "serving"' not in serves[-1].stderr.readline():
+            pass
     session = (
         open_session("client", [], [endpoint]) if router else open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
     )
@@ -102,8 +107,9 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool)
     for publisher in publishers.values():
         publisher.undeclare()
     session.close()
-    serve.send_signal(signal.SIGINT)
-    serve.wait(timeout=30)
+    for serve in serves:
+        serve.send_signal(signal.SIGINT)
+        serve.wait(timeout=30)
     for process in processes:
         process.communicate("", timeout=30)
 
@@ -130,13 +136,15 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0, help="motion replayed after the calibration")
     parser.add_argument("--samples-per-message", type=int, default=2)
     parser.add_argument("--no-router", action="store_true", help="skip the run through a router")
+    parser.add_argument("--daemons", type=int, default=1, help="daemons sharing the devices (one per core)")
     args = parser.parse_args()
     counts = [int(c) for c in args.devices.split(",")]
     runs = [(n, False) for n in counts] + ([] if args.no_router or counts != [1] else [(1, True)])
+    print(f"{args.daemons} daemon(s), {args.samples_per_message} samples per message")
     print("| devices | through | estimates | every frame | latency median / p99 (ms) | end to end median / p99 (ms) |")
     print("|---:|---|---:|---|---|---|")
     for n_devices, router in runs:
-        r = run(n_devices, args.seconds, args.samples_per_message, router)
+        r = run(n_devices, args.seconds, args.samples_per_message, router, args.daemons)
         through, every = "router" if router else "peer", "yes" if r["every_frame"] else "NO"
         print(f"| {n_devices} | {through} | {r['estimates']} | {every} "
               f"| {r['latency_ms'][0]:.2f} / {r['latency_ms'][1]:.2f} "

@@ -11,7 +11,8 @@ knee flexion goes out on ``truth/knee`` at the model rate, from the recording's 
 import json
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 import zenoh
@@ -80,3 +81,18 @@ def _shifted(payload: str, offset_s: float) -> str:
     message = json.loads(payload)
     message["t"] = (np.asarray(message["t"]) + offset_s).tolist()
     return json.dumps(message)
+
+
+def retimed(
+    messages: list[ReplayMessage], segment: str, from_s: float, retime: Callable[[float], float]
+) -> list[ReplayMessage]:
+    """The messages, with ``segment``'s time stamps from ``from_s`` on mapped by ``retime`` (a
+    function of time): a sensor clock that jumps or drifts."""
+    out = []
+    for message in messages:
+        if message.key.endswith(f"/imu/{segment}") and message.t_s >= from_s:
+            body = json.loads(message.payload)
+            body["t"] = [float(retime(t)) for t in body["t"]]
+            message = replace(message, payload=json.dumps(body))
+        out.append(message)
+    return out

@@ -100,6 +100,9 @@ LEAD_TOLERANCE_S = 0.2  # a sensor further ahead of (or behind) the others is on
 OFFSET_SPAN_S = 0.5  # its lead must hold this long (its own sensor time) to be corrected
 OFFSET_SPREAD_S = 0.06  # ... and vary by less than this (one 5-sample batch of jitter)
 MAX_OFFSET_S = 60.0  # a lead beyond is garbage, not a clock
+# Sensors further behind the newest are silent, not a reference: less than LEAD_TOLERANCE_S, so
+# that when most sensors fall silent, the rest are not "ahead" of them.
+SOUNDING_S = 0.15
 
 
 class SensorOffsets:
@@ -128,9 +131,12 @@ class SensorOffsets:
 
     @staticmethod
     def lead_s(segment: str, batch: ImuBatch, newest_s: dict[str, float]) -> float | None:
-        """The batch's lead over the median of the other sensors' newest samples (None: too few)."""
+        """The batch's lead over the median of the other sounding sensors' newest samples (None:
+        too few). Silent sensors (further than ``SOUNDING_S`` behind the newest) do not count:
+        with most sensors silent, the rest are not ahead."""
         others = [t for s, t in newest_s.items() if s != segment and t > -math.inf]
-        return batch.t[-1] - statistics.median(others) if len(others) >= 2 else None
+        sounding = [t for t in others if t >= max(others, default=0.0) - SOUNDING_S]
+        return batch.t[-1] - statistics.median(sounding) if len(sounding) >= 2 else None
 
     def observe(self, segment: str, batch: ImuBatch, lead_s: float) -> float | None:
         """Record a (corrected) batch's lead; returns the new offset when one has just been adopted."""

@@ -6,13 +6,11 @@ recovers by itself within the time stated here and in ``docs/wire-format.md``.
 One 20 s stretch of Human3.6M S5 walking (a synthetic suit) is cut at 8 s of motion.
 """
 
-import json
 import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
-import zenoh
 
 from aepm.weights import default_weights, load_model
 from imu_pose.datasets import describe
@@ -20,15 +18,13 @@ from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
 from imu_pose.recording import load_recording
 from imu_pose.synthetic import synthesize
-from service.daemon import Daemon
+from service.loopback import AS_FAST_AS_POSSIBLE, LoopbackDaemon, free_endpoint
 from service.messages import KneeEstimate
-from service.replay import ReplayMessage, replay_messages
-from service.settings import load_settings
-from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
-from tests.test_service import _free_port
+from service.replay import replay_messages, retimed
+from service.zenoh_session import open_session
 
 CUT_S = 8.0  # motion time at which the faults happen
-FAST = {"max_queue_age_s": 60.0, "input_timeout_s": 0.3}  # replays here outrun real time: nothing is stale
+FAST = {**AS_FAST_AS_POSSIBLE, "input_timeout_s": 0.3}
 
 
 @pytest.fixture(scope="module")
@@ -45,44 +41,12 @@ def walk(data_root):
             "suit": suit}  # fmt: skip
 
 
-class _Bench:
-    """A daemon (or a client of a router) with a publisher and a subscriber on loopback."""
-
-    def __init__(self, model, mode: str = "peer", endpoint: str | None = None, **settings) -> None:
-        self.endpoint = endpoint or f"tcp/127.0.0.1:{_free_port()}"
-        where = {"listen": [self.endpoint]} if mode == "peer" else {"mode": "client", "connect": [self.endpoint]}
-        self.daemon = Daemon(load_settings(device="fault", **where, **settings), model)
-        self.session = (open_session("peer", [EPHEMERAL_LOOPBACK], [self.endpoint]) if mode == "peer"
-                        else open_session("client", [], [self.endpoint]))  # fmt: skip
-        self.estimates: list[KneeEstimate] = []
-        self.subscriber = self.session.declare_subscriber(
-            "kneestream/fault/knee/estimate",
-            lambda s: self.estimates.append(KneeEstimate.model_validate_json(s.payload.to_bytes())),
-        )
-        time.sleep(1.0)
-
-    def send(self, messages: list[ReplayMessage]) -> None:
-        for message in messages:
-            self.session.put(message.key, message.payload, congestion_control=zenoh.CongestionControl.BLOCK)
-        self.drain()
-
-    def drain(self) -> None:
-        """Wait until the daemon has taken every message sent."""
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (self.daemon.status("fault")["queued"] or not self.estimates):
-            time.sleep(0.1)
-        time.sleep(0.3)
-
-    def close(self) -> dict:
-        status = self.daemon.status("fault")
-        self.subscriber.undeclare()
-        self.session.close()
-        self.daemon.close()
-        return status
+def _bench(model, **settings) -> LoopbackDaemon:
+    return LoopbackDaemon(model, "fault", **{**FAST, **settings})
 
 
 def _clean(walk) -> list[KneeEstimate]:
-    bench = _Bench(walk["model"], **{**FAST, "input_timeout_s": 30.0})
+    bench = _bench(walk["model"], input_timeout_s=30.0)
     bench.send(walk["messages"])
     bench.close()
     return [e for e in bench.estimates if e.status != "calibrating"]
@@ -100,7 +64,7 @@ def _first_ok_after(estimates: list[KneeEstimate], t_s: float) -> float:
 def test_a_restarted_replay_moves_the_clock_and_recalibrates(walk, clean):
     """Killed at 8 s of motion, silent a while, restarted from its beginning (time 0 again)."""
     before = [m for m in walk["messages"] if m.t_s < walk["cut_s"]]
-    bench = _Bench(walk["model"], **FAST)
+    bench = _bench(walk["model"])
     bench.send(before)
     time.sleep(0.6)  # silence: the daemon says no_input
     n_before = len(bench.estimates)
@@ -121,11 +85,11 @@ def test_a_restarted_replay_moves_the_clock_and_recalibrates(walk, clean):
 def test_a_restarted_daemon_resumes_on_the_kept_calibration(walk, clean, tmp_path):
     before = [m for m in walk["messages"] if m.t_s < walk["cut_s"]]
     after = [m for m in walk["messages"] if m.t_s >= walk["cut_s"]]
-    first = _Bench(walk["model"], **FAST, state_dir=tmp_path)
+    first = _bench(walk["model"], state_dir=tmp_path)
     first.send(before)
     first.close()  # as good as killed: the calibration was kept when it was made
     assert (tmp_path / "fault.calibration.json").is_file()
-    second = _Bench(walk["model"], **FAST, state_dir=tmp_path)
+    second = _bench(walk["model"], state_dir=tmp_path)
     second.send(after)
     status = second.close()
     assert status["counters"]["calibrations_resumed"] == 1
@@ -145,7 +109,7 @@ def test_a_restarted_daemon_resumes_on_the_kept_calibration(walk, clean, tmp_pat
 def test_a_restarted_daemon_without_a_kept_calibration_never_says_ok(walk):
     """Mid-walk there is no still pose to calibrate on: it says so, and publishes no angle as ok."""
     after = [m for m in walk["messages"] if m.t_s >= walk["cut_s"]]
-    bench = _Bench(walk["model"], **FAST)
+    bench = _bench(walk["model"])
     bench.send(after)
     status = bench.close()
     assert status["counters"]["rejected_calibration_refused"] >= 1
@@ -154,9 +118,9 @@ def test_a_restarted_daemon_without_a_kept_calibration_never_says_ok(walk):
 
 def test_a_restarted_router_loses_the_outage_only(walk, clean):
     """Daemon and sensors are clients of a router, which restarts: 2 s of samples are lost."""
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = free_endpoint()
     router = open_session("router", [endpoint], [])
-    bench = _Bench(walk["model"], mode="client", endpoint=endpoint, **FAST)
+    bench = _bench(walk["model"], mode="client", endpoint=endpoint)
     bench.send([m for m in walk["messages"] if m.t_s < walk["cut_s"]])
     router.close()
     time.sleep(1.0)
@@ -175,25 +139,13 @@ def test_a_restarted_router_loses_the_outage_only(walk, clean):
     assert len(late) > 100 and np.sqrt(np.mean(np.square(late))) < 3.0
 
 
-def _retimed(messages: list[ReplayMessage], segment: str, from_s: float, retime) -> list[ReplayMessage]:
-    """The messages, with ``segment``'s time stamps from ``from_s`` on mapped by ``retime``."""
-    out = []
-    for message in messages:
-        if message.key.endswith(f"/{segment}") and message.t_s >= from_s:
-            body = json.loads(message.payload)
-            body["t"] = [float(retime(t)) for t in body["t"]]
-            message = replace(message, payload=json.dumps(body))
-        out.append(message)
-    return out
-
-
 @pytest.mark.parametrize("jump_s", [0.5, -0.5, 3.0])
 def test_a_sensor_clock_that_jumps_is_put_back(walk, clean, jump_s):
     """The left forearm's clock jumps at 8 s of motion: its batches are refused (ahead, or out of
     order) and the device is degraded until its offset has held for 0.5 s; then it is corrected."""
     cut_s = walk["cut_s"]
-    bench = _Bench(walk["model"], **FAST)
-    bench.send(_retimed(walk["messages"], "l_forearm", cut_s, lambda t: t + jump_s))
+    bench = _bench(walk["model"])
+    bench.send(retimed(walk["messages"], "l_forearm", cut_s, lambda t: t + jump_s))
     status = bench.close()
     assert status["counters"]["clock_corrections"] == 1 and "clock_restarts" not in status["counters"]
     estimates = [e for e in bench.estimates if e.status != "no_input"]
@@ -207,8 +159,8 @@ def test_a_sensor_clock_that_jumps_is_put_back(walk, clean, jump_s):
 def test_a_sensor_clock_that_runs_fast_is_put_back_in_steps(walk, clean):
     """Its clock gains 3 % from 8 s of motion on (0.36 s over the remaining 12 s)."""
     cut_s = walk["cut_s"]
-    bench = _Bench(walk["model"], **FAST)
-    bench.send(_retimed(walk["messages"], "l_forearm", cut_s, lambda t: cut_s + (t - cut_s) * 1.03))
+    bench = _bench(walk["model"])
+    bench.send(retimed(walk["messages"], "l_forearm", cut_s, lambda t: cut_s + (t - cut_s) * 1.03))
     status = bench.close()
     assert status["counters"]["clock_corrections"] >= 1
     estimates = [e for e in bench.estimates if e.status != "no_input"]
@@ -217,3 +169,20 @@ def test_a_sensor_clock_that_runs_fast_is_put_back_in_steps(walk, clean):
     reference = {round(e.t * 50): e.angle_deg for e in clean}
     late = [e.angle_deg - reference[round(e.t * 50)] for e in estimates if e.t > cut_s and e.status == "ok"]
     assert np.sqrt(np.mean(np.square(late))) < 3.0
+
+
+def test_most_sensors_silent_leave_the_rest_on_the_clock(walk, clean):
+    """Eight of twelve sensors stop for 5 s: the other four are not "ahead" of them, no clock moves,
+    and AEPM is back 0.5 s after their return."""
+    upper = ("sternum", "head", "l_shoulder", "r_shoulder", "l_upper_arm", "r_upper_arm", "l_forearm", "r_forearm")
+    cut_s = walk["cut_s"]
+    kept = [m for m in walk["messages"] if not (m.key.rsplit("/", 1)[1] in upper and cut_s <= m.t_s < cut_s + 5.0)]
+    bench = _bench(walk["model"])
+    bench.send(kept)
+    status = bench.close()
+    rejected = [k for k in status["counters"] if k.startswith("rejected_") or k == "clock_restarts"]
+    assert rejected == []
+    estimates = [e for e in bench.estimates if e.status != "calibrating"]
+    silent = [e for e in estimates if cut_s + 0.05 < e.t < cut_s + 5.0]
+    assert len(silent) > 200 and {e.status for e in silent} == {"no_input"}  # AEPM alone here: none
+    assert _first_ok_after(estimates, cut_s + 5.0) <= 0.6

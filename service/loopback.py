@@ -1,0 +1,67 @@
+"""A daemon with a publisher and a subscriber beside it on loopback: fault scenarios end to end.
+
+The fault tests (``tests/test_faults.py``) and ``scripts/fault_recovery.py`` feed a replay's
+messages, altered as a fault would alter them, through a real daemon over real Zenoh sessions,
+and read the estimates it publishes.
+"""
+
+import socket
+import time
+
+import zenoh
+
+from aepm.model import AEPM
+from fusion.thigh import ThighRegressor
+from fusion.variance import SourceCalibrations
+from service.daemon import Daemon
+from service.messages import KneeEstimate
+from service.replay import ReplayMessage
+from service.settings import load_settings
+from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
+
+# Replays here outrun real time: what waits in the inbox is not stale.
+AS_FAST_AS_POSSIBLE = {"max_queue_age_s": 60.0}
+
+
+def free_endpoint() -> str:
+    """A TCP endpoint on loopback on a port free now."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+
+
+class LoopbackDaemon:
+    """``device``'s daemon, in peer mode on its own port or as a client of the router at ``endpoint``."""
+
+    def __init__(self, model: AEPM, device: str, mode: str = "peer", endpoint: str | None = None,
+                 thigh: ThighRegressor | None = None, calibrations: SourceCalibrations | None = None,
+                 **settings: object) -> None:  # fmt: skip
+        self.device = device
+        self.endpoint = endpoint or free_endpoint()
+        where = {"listen": [self.endpoint]} if mode == "peer" else {"mode": "client", "connect": [self.endpoint]}
+        self.daemon = Daemon(load_settings(device=device, **where, **settings), model, thigh, calibrations)
+        self.session = (open_session("peer", [EPHEMERAL_LOOPBACK], [self.endpoint]) if mode == "peer"
+                        else open_session("client", [], [self.endpoint]))  # fmt: skip
+        self.estimates: list[KneeEstimate] = []
+        self.subscriber = self.session.declare_subscriber(
+            f"kneestream/{device}/knee/estimate",
+            lambda s: self.estimates.append(KneeEstimate.model_validate_json(s.payload.to_bytes())),
+        )
+        time.sleep(1.0)  # the peers find each other
+
+    def send(self, messages: list[ReplayMessage]) -> None:
+        """Publish the messages as fast as Zenoh takes them, then wait until the daemon is done."""
+        for message in messages:
+            self.session.put(message.key, message.payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (self.daemon.status(self.device)["queued"] or not self.estimates):
+            time.sleep(0.1)
+        time.sleep(0.3)
+
+    def close(self) -> dict:
+        """Close everything; returns the device's status just before."""
+        status = self.daemon.status(self.device)
+        self.subscriber.undeclare()
+        self.session.close()
+        self.daemon.close()
+        return status
