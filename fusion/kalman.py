@@ -77,6 +77,10 @@ class KneeFusion:
         dt = t_s - self._t_s
         if dt <= 0.0:
             return  # a measurement at or before the filter's time updates the current state
+        if self._last_accepted and self._no_source_fresh(t_s):
+            # Nothing measures the knee: hold the angle rather than run off along the last rate
+            # (over 5 s that reached 60 deg away); the variance grows all the same.
+            self._kf.x[1, 0] = 0.0
         self._kf.F = np.array([[1.0, dt], [0.0, 1.0]])
         self._kf.Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=self.settings.acceleration_psd_deg2_s3)
         self._kf.predict()

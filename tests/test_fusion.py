@@ -52,6 +52,18 @@ def test_a_silent_source_degrades_the_estimate_and_its_return_recovers_it():
     assert alone.estimate(1.0).status == "no_input" and alone.estimate(1.0).var_deg2 > 9.0
 
 
+def test_with_no_source_the_angle_holds_while_its_variance_grows():
+    fusion = KneeFusion()
+    for t in np.arange(0.0, 2.0, 0.02):  # a knee flexing at 30 deg/s, then nothing measures it
+        fusion.update("aepm", t, 10.0 + 30.0 * t, 9.0)
+        fusion.update("thigh", t, 10.0 + 30.0 * t, 9.0)
+    last = fusion.estimate(1.98)
+    later = [fusion.estimate(t) for t in (2.5, 4.0, 7.0)]
+    assert all(e.status == "no_input" for e in later)
+    assert all(abs(e.angle_deg - last.angle_deg) < 3.0 for e in later)  # not 150 deg further on
+    assert last.var_deg2 < later[0].var_deg2 <= later[1].var_deg2 <= later[2].var_deg2
+
+
 def test_non_finite_input_is_rejected_and_never_leaves_the_filter():
     fusion, rng = KneeFusion(), np.random.default_rng(1)
     garbage = [np.nan, np.inf, -np.inf, 1e308, -1e308, 0.0]
