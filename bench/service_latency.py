@@ -24,17 +24,13 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import replace
 
 import numpy as np
 import zenoh
 
-from imu_pose.datasets import default_data_root, describe
-from imu_pose.noise import NOISE_PROFILES
-from imu_pose.presets import PRESETS
-from imu_pose.recording import load_recording
-from imu_pose.synthetic import synthesize
+from imu_pose.datasets import default_data_root
 from service.replay import replay_messages
+from service.scenario import walk_suit
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
 ROUTER = """
@@ -54,13 +50,7 @@ def _free_endpoint() -> str:
 
 
 def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool, n_daemons: int = 1) -> dict:
-    file = describe(default_data_root() / "h36m/S5/walking_1.txt.xz")
-    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
-    n = round(motion_s * recording.motion.rate_hz)
-    motion = replace(recording.motion, local_quats=recording.motion.local_quats[:n],
-                     translations_m=recording.motion.translations_m[:n], raw_expmap=None)  # fmt: skip
-    recording = replace(recording, motion=motion)
-    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+    recording, suit = walk_suit(default_data_root() / "h36m/S5/walking_1.txt.xz", round(motion_s * 50))  # 50 Hz mocap
     devices = [f"bench{k}" for k in range(n_devices)]
     messages = sorted((m for d in devices for m in replay_messages(d, suit, recording, samples_per_message)
                        if "/imu/" in m.key), key=lambda m: m.t_s)  # fmt: skip

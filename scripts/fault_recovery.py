@@ -12,7 +12,6 @@ the fault ended), and the RMSE of the estimates from 3 s after that against a cl
 import argparse
 import time
 from collections import Counter
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,14 +21,11 @@ from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
 from fusion.variance import load_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
-from imu_pose.datasets import default_data_root, describe
-from imu_pose.noise import NOISE_PROFILES
-from imu_pose.presets import PRESETS
-from imu_pose.recording import load_recording
-from imu_pose.synthetic import synthesize
+from imu_pose.datasets import default_data_root
 from service.loopback import AS_FAST_AS_POSSIBLE, LoopbackDaemon, free_endpoint
 from service.messages import KneeEstimate
 from service.replay import ReplayMessage, replay_messages, retimed
+from service.scenario import walk_suit
 from service.zenoh_session import open_session
 
 UPPER_BODY = ("sternum", "head", "l_shoulder", "r_shoulder", "l_upper_arm", "r_upper_arm", "l_forearm", "r_forearm")
@@ -58,12 +54,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=default_data_root())
     args = parser.parse_args()
     torch.set_num_threads(1)
-    file = describe(args.data / "h36m/S5/walking_1.txt.xz")
-    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
-    motion = recording.motion
-    recording = replace(recording, motion=replace(motion, local_quats=motion.local_quats[:1000],
-                        translations_m=motion.translations_m[:1000], raw_expmap=None))  # fmt: skip
-    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+    recording, suit = walk_suit(args.data / "h36m/S5/walking_1.txt.xz", 1000)
     messages = [m for m in replay_messages("fault", suit, recording, 5) if "/imu/" in m.key]
     model, thigh = load_model(default_weights("full")), load_thigh(default_thigh_weights())
     calibrations = load_calibrations(default_calibrations("full"))

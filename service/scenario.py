@@ -5,7 +5,8 @@ going silent: here a suit's batches go through :class:`DevicePipeline` in sensor
 daemon's worker would receive them, except those of the silenced segments inside their spans.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -13,12 +14,29 @@ from aepm.windows import MODEL_RATE_HZ
 from fusion.kalman import FusionCounters
 from fusion.offline import FusedSeries, KneeSeries
 from imu_pose.canonical import segment_orientations
-from imu_pose.presets import knee_flexion_deg
-from imu_pose.recording import Recording
+from imu_pose.datasets import describe
+from imu_pose.noise import NOISE_PROFILES
+from imu_pose.presets import PRESETS, knee_flexion_deg
+from imu_pose.recording import Recording, load_recording
 from imu_pose.resample import resample
-from imu_pose.synthetic import SyntheticSuit
+from imu_pose.synthetic import SyntheticSuit, synthesize
 from service.messages import ImuBatch, KneeEstimate
 from service.pipeline import DevicePipeline
+
+
+def walk_suit(path: Path, n_frames: int | None = None, seed: int = 0) -> tuple[Recording, SyntheticSuit]:
+    """A known recording (its first ``n_frames`` mocap frames) and its synthetic ``full`` suit,
+    ``mems`` noise: what the fault scenarios, their tests and the benches replay."""
+    file = describe(path)
+    if file is None:
+        raise ValueError(f"{path}: not a recording of the shared data")
+    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+    if n_frames is not None:
+        motion = recording.motion
+        motion = replace(motion, local_quats=motion.local_quats[:n_frames],
+                         translations_m=motion.translations_m[:n_frames], raw_expmap=None)  # fmt: skip
+        recording = replace(recording, motion=motion)
+    return recording, synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=seed)
 
 
 @dataclass(frozen=True)

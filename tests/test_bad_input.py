@@ -10,21 +10,17 @@ import json
 import random
 import time
 from collections import Counter
-from dataclasses import replace
 
 import numpy as np
 import pytest
 import zenoh
 
 from aepm.weights import default_weights, load_model
-from imu_pose.datasets import describe
-from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
-from imu_pose.recording import load_recording
-from imu_pose.synthetic import synthesize
 from service.daemon import Daemon
 from service.messages import ImuBatch, KneeEstimate
 from service.replay import ReplayMessage, replay_messages
+from service.scenario import walk_suit
 from service.sensor_clock import SensorClockWatch
 from service.settings import load_settings
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
@@ -69,12 +65,7 @@ def _bad_message(kind: int, sent: list[ReplayMessage], rng: random.Random) -> tu
 
 @pytest.fixture(scope="module")
 def flooded(data_root):
-    file = describe(data_root / "h36m/S5/walking_1.txt.xz")
-    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
-    motion = recording.motion
-    recording = replace(recording, motion=replace(motion, local_quats=motion.local_quats[:400],
-                        translations_m=motion.translations_m[:400], raw_expmap=None))  # fmt: skip
-    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+    recording, suit = walk_suit(data_root / "h36m/S5/walking_1.txt.xz", 400)
     good = {device: [m for m in replay_messages(device, suit, recording, 5) if "/imu/" in m.key]
             for device in ("clean", "flood")}  # fmt: skip
     rng = random.Random(0)

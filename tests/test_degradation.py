@@ -4,8 +4,6 @@ A 20 s stretch of S5 walking goes through the pipeline clean and with sensors si
 (motion time 7 s to 12 s); the estimates are compared with the clean run and with the truth.
 """
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 import torch
@@ -19,12 +17,8 @@ from fusion.thigh_training import load_thigh
 from fusion.variance import load_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
 from imu_pose.datasets import describe
-from imu_pose.noise import NOISE_PROFILES
-from imu_pose.presets import PRESETS
-from imu_pose.recording import load_recording
-from imu_pose.synthetic import synthesize
 from service.pipeline import DevicePipeline, PipelineSettings
-from service.scenario import Silence, fused_series, run_scenario, truth_at
+from service.scenario import Silence, fused_series, run_scenario, truth_at, walk_suit
 
 UPPER_BODY = ("sternum", "head", "l_shoulder", "r_shoulder", "l_upper_arm", "r_upper_arm", "l_forearm", "r_forearm")
 SILENT_S = (7.0, 12.0)
@@ -41,13 +35,7 @@ def one_thread():
 
 @pytest.fixture(scope="module")
 def walk(data_root):
-    file = describe(data_root / "h36m/S5/walking_1.txt.xz")
-    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
-    motion = recording.motion
-    short = replace(motion, local_quats=motion.local_quats[:1000], translations_m=motion.translations_m[:1000],
-                    raw_expmap=None)  # fmt: skip
-    recording = replace(recording, motion=short)
-    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+    recording, suit = walk_suit(data_root / "h36m/S5/walking_1.txt.xz", 1000)
     parts = load_model(default_weights("full")), load_thigh(default_thigh_weights())
     return recording, suit, parts, load_calibrations(default_calibrations("full"))
 

@@ -7,20 +7,15 @@ One 20 s stretch of Human3.6M S5 walking (a synthetic suit) is cut at 8 s of mot
 """
 
 import time
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from aepm.weights import default_weights, load_model
-from imu_pose.datasets import describe
-from imu_pose.noise import NOISE_PROFILES
-from imu_pose.presets import PRESETS
-from imu_pose.recording import load_recording
-from imu_pose.synthetic import synthesize
 from service.loopback import AS_FAST_AS_POSSIBLE, LoopbackDaemon, free_endpoint
 from service.messages import KneeEstimate
 from service.replay import replay_messages, retimed
+from service.scenario import walk_suit
 from service.zenoh_session import open_session
 
 CUT_S = 8.0  # motion time at which the faults happen
@@ -29,12 +24,7 @@ FAST = {**AS_FAST_AS_POSSIBLE, "input_timeout_s": 0.3}
 
 @pytest.fixture(scope="module")
 def walk(data_root):
-    file = describe(data_root / "h36m/S5/walking_1.txt.xz")
-    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
-    motion = recording.motion
-    recording = replace(recording, motion=replace(motion, local_quats=motion.local_quats[:1000],
-                        translations_m=motion.translations_m[:1000], raw_expmap=None))  # fmt: skip
-    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
+    recording, suit = walk_suit(data_root / "h36m/S5/walking_1.txt.xz", 1000)
     messages = [m for m in replay_messages("fault", suit, recording, 5) if "/imu/" in m.key]
     cut_s = suit.motion_start_s + CUT_S
     return {"model": load_model(default_weights("full")), "messages": messages, "cut_s": cut_s,
