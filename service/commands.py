@@ -51,6 +51,7 @@ def run_serve(args: argparse.Namespace) -> int:
     settings = load_settings(
         args.config, device=args.device, devices=args.devices, sensors=args.sensors, weights=args.weights,
         mode=args.mode, listen=args.listen, connect=args.connect, state_dir=args.state_dir,
+        output_rate=args.output_rate,
     )  # fmt: skip
     # One window per frame: intra-op threads only add synchronisation, and spin against the
     # filters and Zenoh's threads on a small machine (several times slower on 2 cores).
@@ -131,6 +132,7 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     serve.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (repeatable)")
     serve.add_argument("--connect", action="append", help="Zenoh endpoint to connect to (repeatable)")
     serve.add_argument("--state-dir", type=Path, help="keep calibrations here: a restart resumes on them")
+    serve.add_argument("--output-rate", choices=("model", "imu"), help="estimates at 50 Hz, or at the IMU rate")
     serve.set_defaults(run=run_serve)
 
     replay = commands.add_parser("replay", help="publish a synthetic IMU suit made from mocap")

@@ -31,6 +31,7 @@ import zenoh
 
 from aepm.model import AEPM
 from aepm.serving import WindowEstimator
+from aepm.windows import MODEL_RATE_HZ
 from fusion.calibrated import SourceEstimate as RawEstimate
 from fusion.thigh import ThighRegressor
 from fusion.variance import SourceCalibrations
@@ -291,7 +292,10 @@ class Daemon:
         # The protocol's clock: the first sample's time on the sample grid (jitter aside, every
         # sensor's first sample then falls on the same instant).
         start_s = round(batches[0][1].t[0] * config.imu_rate_hz) / config.imu_rate_hz
-        start = PipelineSettings(config.sensors, config.imu_rate_hz, start_s, config.use_mag)
+        output_rate_hz = config.imu_rate_hz if config.output_rate == "imu" else MODEL_RATE_HZ
+        start = PipelineSettings(
+            config.sensors, config.imu_rate_hz, start_s, config.use_mag, output_rate_hz=output_rate_hz
+        )
         kept = self.store.load(device.name) if self.store and device.may_resume else None
         if kept is not None:
             device.counters["calibrations_resumed"] += 1

@@ -51,6 +51,9 @@ class PipelineSettings:
     use_mag: bool = True
     sensor_timeout_s: float = 0.2  # sensor time behind the newest sample after which a sensor is silent
     max_catch_up_s: float = 0.5  # frames older than this behind the sensors are skipped, not published
+    # Estimates at the model rate, or at a multiple of it (the IMU rate): between model frames the
+    # fusion's prediction, which the next frame's update starts from all the same.
+    output_rate_hz: float = MODEL_RATE_HZ
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,12 @@ class DevicePipeline:
         self.last_t_s = dict.fromkeys(self.preset.segments, -math.inf)
         self.publishing = False  # from the first estimate on, every frame is published
         self.frames_skipped = 0
+        self.outputs_per_frame = round(settings.output_rate_hz / MODEL_RATE_HZ)
+        if self.outputs_per_frame < 1 or abs(self.outputs_per_frame * MODEL_RATE_HZ - settings.output_rate_hz) > 1e-9:
+            raise ValueError(
+                f"the output rate must be a multiple of {MODEL_RATE_HZ:g} Hz, not {settings.output_rate_hz:g}"
+            )
+        self._predictions: deque[float] = deque()  # times between the last frame and the next
 
     def frame_time_s(self, index: int) -> float:
         return self.settings.protocol_start_s + index / MODEL_RATE_HZ
@@ -133,10 +142,21 @@ class DevicePipeline:
         if oldest_wanted > self.next_frame:  # every sensor was silent: skip to the present
             self.frames_skipped += oldest_wanted - self.next_frame
             self.next_frame = oldest_wanted
+            self._predictions.clear()
         frames = []
-        while self.frame_time_s(self.next_frame) <= sounding:
-            frames.append(self._frame(self.next_frame, received_s))
-            self.next_frame += 1
+        while True:
+            if self._predictions:
+                if self._predictions[0] > sounding:
+                    break
+                frames.append(PendingFrame(self._predictions.popleft(), None, None, received_s))
+            elif self.frame_time_s(self.next_frame) <= sounding:
+                frames.append(self._frame(self.next_frame, received_s))
+                t_s = self.frame_time_s(self.next_frame)
+                step_s = 1.0 / self.settings.output_rate_hz
+                self._predictions.extend(t_s + k * step_s for k in range(1, self.outputs_per_frame))
+                self.next_frame += 1
+            else:
+                break
         return frames
 
     def _frame(self, index: int, received_s: float) -> PendingFrame:

@@ -9,7 +9,7 @@ import re
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict, TomlConfigSettingsSource
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
@@ -32,6 +32,7 @@ class ServeSettings(BaseSettings):
     listen: list[str] = Field(default_factory=lambda: [DEFAULT_LISTEN])
     connect: list[str] = Field(default_factory=list)
     use_mag: bool = True
+    output_rate: Literal["model", "imu"] = "model"  # estimates at 50 Hz, or at the IMU rate (predictions between)
     max_queued_messages: int = Field(20_000, ge=100, le=1_000_000)  # beyond: the oldest are dropped
     max_queue_age_s: float = Field(0.5, gt=0.0, le=60.0)  # messages waiting longer are dropped
     max_payload_bytes: int = Field(262_144, ge=1024, le=16_777_216)  # larger messages are refused unread
@@ -51,6 +52,12 @@ class ServeSettings(BaseSettings):
         if len(set(devices)) != len(devices):
             raise ValueError("a device is listed twice")
         return devices
+
+    @model_validator(mode="after")
+    def _output_rate(self) -> "ServeSettings":
+        if self.output_rate == "imu" and abs(self.imu_rate_hz / 50.0 - round(self.imu_rate_hz / 50.0)) > 1e-9:
+            raise ValueError(f"output_rate imu needs an IMU rate that is a multiple of 50 Hz, not {self.imu_rate_hz:g}")
+        return self
 
     @property
     def served(self) -> list[str]:

@@ -79,3 +79,28 @@ def test_out_of_order_batches_are_refused(data_root):
     with pytest.raises(ValueError, match="out_of_order"):
         pipeline.push("pelvis", batch)
     assert pipeline.push("r_shank", batch) == []  # not a sensor of the preset: ignored
+
+
+def test_estimates_at_the_imu_rate_add_predictions_between_the_frames(data_root):
+    file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
+    model = _model("legs4")
+    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+    suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=1)
+    thigh, calibrations = load_thigh(default_thigh_weights()), load_calibrations(default_calibrations("full"))
+    runs = {}
+    for rate_hz in (50.0, 100.0):
+        pipeline = DevicePipeline(PipelineSettings(preset="legs4", output_rate_hz=rate_hz), model, thigh,
+                                  calibrations=calibrations)  # fmt: skip
+        runs[rate_hz] = [e for segment, batch in _batches(suit, 7)[:4000] for e in pipeline.push(segment, batch)]
+    frames, imu = runs[50.0], runs[100.0]
+    np.testing.assert_allclose(np.diff([e.t for e in imu]), 0.01, atol=1e-9)
+    on_frames, between = imu[::2], imu[1::2]
+    assert [e.t for e in on_frames] == [e.t for e in frames]  # the model frames, and the same numbers
+    np.testing.assert_allclose([e.angle_deg for e in on_frames], [e.angle_deg for e in frames], atol=1e-6)
+    np.testing.assert_allclose([e.var_deg2 for e in on_frames], [e.var_deg2 for e in frames], rtol=1e-6)
+    for before, prediction in zip(on_frames, between, strict=False):
+        assert prediction.aepm is None and prediction.thigh is None  # no measurement: the filter's prediction
+        assert prediction.status == before.status and prediction.var_deg2 >= before.var_deg2
+        assert abs(prediction.angle_deg - before.angle_deg) < 10.0
+    with pytest.raises(ValueError, match="multiple of 50"):
+        DevicePipeline(PipelineSettings(preset="legs4", output_rate_hz=75.0), model)

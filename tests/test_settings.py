@@ -28,6 +28,10 @@ def test_flags_override_environment_override_file(tmp_path, monkeypatch):
         ('colour = "blue"\n', {}, "colour"),
         ("", {"device": "has spaces"}, "device"),
         ("this is not toml", {}, "serve.toml"),
+        ('output_rate = "imu"\nimu_rate_hz = 120\n', {}, "multiple of 50"),
+        ('devices = ["a", "*"]\n', {}, "devices"),
+        ('devices = ["a", "a"]\n', {}, "devices"),
+        ("max_queue_age_s = 0\n", {}, "max_queue_age_s"),
     ],
 )
 def test_a_bad_value_fails_with_one_line_naming_it(tmp_path, content, flags, message):
