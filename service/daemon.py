@@ -9,13 +9,13 @@ frames completed, then publishes their estimates.
 
 A device's sensor clock is the one most of its sensors agree on (``service.sensor_clock``): a
 pipeline starts on it, with the calibration protocol; a batch off it is refused (``out_of_order``,
-``future``), and if most sensors move to a new clock together (a restarted sensor hub or replay),
-the pipeline starts again on that one. A calibration refused (someone moved) is counted and the
+``future``, ``ahead``), and if most sensors move to a new clock together (a restarted sensor hub
+or replay), the pipeline starts again on that one; one sensor whose clock jumped is shifted back
+onto the others' once its offset has held (``SensorOffsets``). A calibration refused (someone moved) is counted and the
 protocol restarts with the next messages, as a query on ``kneestream/<device>/calibrate`` does.
 With a ``state_dir``, each calibration is kept, and a restarted daemon resumes on it with its
-first messages (``service.calibration_store``).
-A device that was estimating and sends nothing for ``input_timeout_s`` gets ``no_input`` messages
-at 10 Hz until it sends again.
+first messages (``service.calibration_store``). A device that was estimating and sends nothing
+for ``input_timeout_s`` gets ``no_input`` messages at 10 Hz until it sends again.
 """
 
 import json
