@@ -9,7 +9,6 @@ import threading
 import time
 from pathlib import Path
 
-import torch
 import zenoh
 
 from aepm.weights import default_weights, load_model
@@ -53,9 +52,6 @@ def run_serve(args: argparse.Namespace) -> int:
         mode=args.mode, listen=args.listen, connect=args.connect, state_dir=args.state_dir,
         output_rate=args.output_rate,
     )  # fmt: skip
-    # One window per frame: intra-op threads only add synchronisation, and spin against the
-    # filters and Zenoh's threads on a small machine (several times slower on 2 cores).
-    torch.set_num_threads(1)
     model = load_model(settings.weights or default_weights(settings.sensors))
     thigh = load_thigh(settings.thigh_weights or default_thigh_weights()) if settings.thigh else None
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)

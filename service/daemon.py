@@ -27,6 +27,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 import zenoh
 
 from aepm.model import AEPM
@@ -98,6 +99,9 @@ class Daemon:
         calibrations: SourceCalibrations | None = None,
     ) -> None:
         self.settings, self.model, self.thigh, self.calibrations = settings, model, thigh, calibrations
+        # A few windows a pass: intra-op threads only add synchronisation, and spin against the
+        # filters and Zenoh's threads on a small machine (several times slower on 2 cores).
+        torch.set_num_threads(1)
         self.preset = PRESETS[settings.sensors]
         self.any_device = settings.served == ["*"]
         served = settings.max_devices if self.any_device else len(settings.served)

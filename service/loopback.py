@@ -50,13 +50,21 @@ class LoopbackDaemon:
         time.sleep(1.0)  # the peers find each other
 
     def send(self, messages: list[ReplayMessage]) -> None:
-        """Publish the messages as fast as Zenoh takes them, then wait until the daemon is done."""
+        """Publish the messages as fast as Zenoh takes them, then wait until the daemon is done:
+        nothing queued, and its counters (but the no_input heartbeat's) still for 0.5 s."""
         for message in messages:
             self.session.put(message.key, message.payload, congestion_control=zenoh.CongestionControl.BLOCK)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (self.daemon.status(self.device)["queued"] or not self.estimates):
-            time.sleep(0.1)
-        time.sleep(0.3)
+        deadline = time.monotonic() + 120
+        published, still_since = -1, time.monotonic()  # published: every message and estimate counted
+        while time.monotonic() < deadline:
+            status = self.daemon.status(self.device)
+            count = sum(v for k, v in status["counters"].items() if k != "published_no_input")
+            if count != published or status["queued"]:
+                published, still_since = count, time.monotonic()
+            elif time.monotonic() - still_since >= 0.5 and self.estimates:
+                break
+            time.sleep(0.05)
+        time.sleep(0.2)  # the last estimates reach the subscriber
 
     def close(self) -> dict:
         """Close everything; returns the device's status just before."""
