@@ -105,7 +105,8 @@ def main() -> None:
             router.close()
             time.sleep(1.0)
             router = open_session("router", [endpoint], [])
-            time.sleep(1.0)
+            bench.wait_reachable()  # the clients reconnect
+            time.sleep(0.5)
             bench.send([m for m in messages if m.t_s >= cut_s + 2.0])
 
         router = open_session("router", [endpoint], [])

@@ -81,6 +81,12 @@ class DeviceState:
     dropped_seen: int = 0  # of the inbox's drops for this device
     logged_s: dict[str, float] = field(default_factory=dict)
 
+    def start_protocol(self, segments: tuple[str, ...]) -> None:
+        """No pipeline until the sensors agree on a clock again, then a new calibration protocol,
+        never the kept calibration (the wearer asked for a new one, or moved during it)."""
+        self.pipeline, self.last_estimate, self.may_resume = None, None, False
+        self.clock = SensorClockWatch(segments, START_SPAN_S)
+
     def state(self, quiet: bool) -> str:
         """``no_input``, ``calibrating``, or the status of the latest estimate (``estimating`` before one)."""
         if self.pipeline is None or quiet:
@@ -109,6 +115,7 @@ class Daemon:
         self.devices: dict[str, DeviceState] = {}
         self._lock = threading.Lock()  # the worker's state, against status queries
         self.counters: Counter[str] = Counter()  # of messages no device may own
+        self._logged_s: dict[str, float] = {}  # when each of those reasons was last logged
         # with magnetometers only: without, each filter's heading starts anywhere
         self.store = (CalibrationStore(settings.state_dir, settings.sensors, settings.calibration_max_age_s)
                       if settings.state_dir and settings.use_mag else None)  # fmt: skip
@@ -190,7 +197,7 @@ class Daemon:
     def _reject(self, device: DeviceState | None, reason: str, detail: str) -> None:
         counters = device.counters if device else self.counters
         counters[f"rejected_{reason}"] += 1
-        logged = device.logged_s if device else {}
+        logged = device.logged_s if device else self._logged_s
         now = time.monotonic()
         if now - logged.get(reason, -LOG_EVERY_S) >= LOG_EVERY_S:  # a flood must not flood the log
             logged[reason] = now
@@ -217,8 +224,7 @@ class Daemon:
             self._reject(None, "unknown_device", detail)
             return []
         if item.kind == "calibrate":
-            device.pipeline, device.last_estimate, device.may_resume = None, None, False
-            device.clock = SensorClockWatch(self.preset.segments, START_SPAN_S)
+            device.start_protocol(self.preset.segments)
             device.counters["calibrations_requested"] += 1
             return []
         if item.kind == "oversized":
@@ -323,8 +329,7 @@ class Daemon:
             frames = pipeline.advance(segment, batch, received_s)
         except CalibrationError as error:  # a ValueError too: first
             self._reject(device, "calibration_refused", str(error))
-            device.pipeline, device.may_resume = None, False  # the protocol starts again with the next messages
-            device.clock = SensorClockWatch(self.preset.segments, START_SPAN_S)
+            device.start_protocol(self.preset.segments)  # again, with the next messages
             return []
         except ValueError as error:
             self._reject(device, str(error).split(":", 1)[0], str(error))

@@ -66,6 +66,16 @@ class LoopbackDaemon:
             time.sleep(0.05)
         time.sleep(0.2)  # the last estimates reach the subscriber
 
+    def wait_reachable(self, timeout_s: float = 20.0) -> bool:
+        """Whether the daemon answers a status query from this side (through a restarted router,
+        once both clients have reconnected and declared themselves again)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(r.ok is not None for r in self.session.get(f"kneestream/{self.device}/status", timeout=1.0)):
+                return True
+            time.sleep(0.1)
+        return False
+
     def close(self) -> dict:
         """Close everything; returns the device's status just before."""
         status = self.daemon.status(self.device)

@@ -58,7 +58,7 @@ class PipelineSettings:
 
 @dataclass(frozen=True)
 class PendingFrame:
-    """A model frame whose inputs are complete, waiting for AEPM's samples."""
+    """A model frame whose inputs are complete, waiting for AEPM's samples and the thigh estimate."""
 
     t_s: float
     window: np.ndarray | None  # (F, T, C) AEPM's input; None when a sensor of the preset is silent

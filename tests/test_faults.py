@@ -61,7 +61,8 @@ def test_a_restarted_replay_moves_the_clock_and_recalibrates(walk, clean):
     bench.send(walk["messages"])
     status = bench.close()
     quiet = [e for e in bench.estimates[:n_before] if e.status == "no_input"]
-    again = bench.estimates[n_before:]
+    # (no_input: the heartbeat, on until the restarted stream is accepted)
+    again = [e for e in bench.estimates[n_before:] if e.status != "no_input"]
     assert quiet and all(e.var_deg2 >= 1e4 for e in quiet)
     assert status["counters"]["clock_restarts"] == 1
     assert again[0].status == "calibrating"  # a new protocol on the new clock
@@ -115,7 +116,8 @@ def test_a_restarted_router_loses_the_outage_only(walk, clean):
     router.close()
     time.sleep(1.0)
     router = open_session("router", [endpoint], [])
-    time.sleep(1.0)  # the clients reconnect
+    assert bench.wait_reachable()  # the clients reconnect
+    time.sleep(0.5)  # and declare their subscriptions again
     resume_s = walk["cut_s"] + 2.0
     bench.send([m for m in walk["messages"] if m.t_s >= resume_s])
     status = bench.close()
