@@ -58,15 +58,25 @@ class Attention(nn.Module):
         self.qkv = nn.Linear(dim, 3 * dim)
         self.proj = nn.Linear(dim, dim)
 
-    def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
-        """(b, n, D) -> (b, n, D), or (b, 1, D) for the last position's query alone, which sees
-        every position whether causal or not."""
+    def queries_keys_values(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(b, n, D) -> q, k, v, each (b, heads, n, D/heads)."""
         b, n, d = x.shape  # (sequences, length, D)
         qkv = self.qkv(x).view(b, n, 3, self.n_heads, d // self.n_heads).permute(2, 0, 3, 1, 4)
-        q, k, v = qkv[0], qkv[1], qkv[2]  # (b, heads, n, D/heads)
+        return qkv[0], qkv[1], qkv[2]
+
+    def attend_last(self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """The last position's query (b, heads, 1, D/heads) over every key and value (b, heads, n,
+        D/heads) -> (b, 1, D); the last position sees every other, causal or not."""
+        b, _, _, head_dim = q.shape
+        scores = q @ k.transpose(-2, -1) * head_dim**-0.5  # (b, heads, 1, n)
+        return self.proj((scores.softmax(dim=-1) @ v).reshape(b, 1, -1))  # one query: no transpose needed
+
+    def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
+        """(b, n, D) -> (b, n, D), or (b, 1, D) for the last position's query alone."""
+        b, n, d = x.shape  # (sequences, length, D)
+        q, k, v = self.queries_keys_values(x)  # (b, heads, n, D/heads)
         if last_only:
-            scores = q[:, :, -1:] @ k.transpose(-2, -1) * (d // self.n_heads) ** -0.5  # (b, heads, 1, n)
-            return self.proj((scores.softmax(dim=-1) @ v).reshape(b, 1, d))  # one query: no transpose needed
+            return self.attend_last(q[:, :, -1:], k, v)
         if self.fused:
             out = F.scaled_dot_product_attention(q, k, v, is_causal=self.causal)
         else:
@@ -104,6 +114,18 @@ class Block(nn.Module):
     def forward_last(self, x: torch.Tensor) -> torch.Tensor:
         """(b, n, D) -> (b, 1, D): the block's output at the last position only (inference)."""
         x = x[:, -1:] + self.attn(self.norm1(x), last_only=True)
+        return x + self.mlp(self.norm2(x))
+
+    def keys_values(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(b, n, D) -> the attention's keys and values, each (b, heads, n, D/heads) (inference)."""
+        _, k, v = self.attn.queries_keys_values(self.norm1(x))
+        return k, v
+
+    def forward_next(self, x: torch.Tensor, keys: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+        """(b, 1, D) a position after those whose keys and values (b, heads, n, D/heads) are given
+        -> (b, 1, D), as ``forward_last`` on the whole sequence (inference)."""
+        q, k, v = self.attn.queries_keys_values(self.norm1(x))
+        x = x + self.attn.attend_last(q, torch.cat([keys, k], dim=2), torch.cat([values, v], dim=2))
         return x + self.mlp(self.norm2(x))
 
 
@@ -180,6 +202,41 @@ class AEPM(nn.Module):
             h = h.reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·F, T, D)
         return self.temporal_norm(temporal.forward_last(h)).reshape(b, 1, t, -1)  # (B, 1, T, D)
 
+    def encode_prefix(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """(B, F-1, T, C) normalised tokens, a window without its last frame -> per layer the
+        temporal block's keys and values, [k₀, v₀, k₁, v₁, ...], each (B·T, heads, F-1, D/heads).
+
+        With causal temporal attention nothing of these frames depends on the last one, so a
+        stream computes this while it waits for the last frame, and ``encode_next_frame`` then
+        finishes the window from that frame alone."""
+        b, f, t, _ = x.shape
+        h = self.embed(x).reshape(b * f, t, -1) + self.spatial_pos  # (B·(F-1), T, D)
+        cache = []
+        for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
+            h = self.spatial_norm(spatial(h))
+            h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F-1, D)
+            if layer == 0:
+                h = h + self.temporal_pos[:, :f]
+            cache += temporal.keys_values(h)
+            if layer == self.config.depth - 1:
+                break  # the last layer's outputs serve the last frame only
+            h = self.temporal_norm(temporal(h))
+            h = h.reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·(F-1), T, D)
+        return cache
+
+    def encode_next_frame(self, x: torch.Tensor, cache: list[torch.Tensor]) -> torch.Tensor:
+        """(B, T, C) normalised tokens of a window's last frame and ``encode_prefix``'s cache of the
+        frames before -> (B, 1, T, D), as ``encode_last_frame`` of the whole window."""
+        b, t, _ = x.shape
+        h = self.embed(x) + self.spatial_pos  # (B, T, D): one frame
+        for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
+            h = self.spatial_norm(spatial(h)).reshape(b * t, 1, -1)  # (B·T, 1, D)
+            if layer == 0:
+                h = h + self.temporal_pos[:, cache[0].shape[2] : cache[0].shape[2] + 1]
+            h = self.temporal_norm(temporal.forward_next(h, cache[2 * layer], cache[2 * layer + 1]))
+            h = h.reshape(b, t, -1)  # (B, T, D)
+        return h.reshape(b, 1, t, -1)
+
     def decode(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(B, F, T, D) features -> mean (B, F, T, C), log-variance (B, F, T, 1), raw samples
         (B, N, F, T, C)."""
@@ -206,6 +263,13 @@ class AEPM(nn.Module):
         if not self.config.causal:
             raise ValueError("last-frame estimates need a causal model")
         return reparameterise(*self.decode(self.encode_last_frame(x)), per_frame=True)
+
+    def next_frame_estimates(self, x: torch.Tensor, cache: list[torch.Tensor]) -> torch.Tensor:
+        """(B, T, C) normalised, masked tokens of a window's last frame and ``encode_prefix`` of the
+        frames before -> reparameterised samples (B, N, 1, T, C), as ``last_frame_estimates``."""
+        if not self.config.causal:
+            raise ValueError("estimates from a window's prefix need a causal model")
+        return reparameterise(*self.decode(self.encode_next_frame(x, cache)), per_frame=True)
 
 
 def reparameterise(

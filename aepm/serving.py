@@ -1,18 +1,21 @@
 """The serving path: windows of raw tokens in, the samples of their last frame's knee out.
 
-At this model size most of a one-window call is Python and operator overhead, so the path is
-traced and frozen with TorchScript, and computes the last frame alone
-(``AEPM.last_frame_estimates``; a causal model is required). Tested equal to the evaluation path.
-TorchScript is deprecated as of torch 2.13, but on this CPU it is still the fastest way to run
-one window (median 2.6 ms against 3.7 ms eager and 4.5 ms for ``torch.export``; ``torch.compile``
-is no faster and takes half a minute to start), so its warning is silenced here. A traced graph
-holds its batch size: graphs for 1, 2, 4, ... windows are traced up front (about a second each,
-which must not happen while serving), and a batch runs as a sum of those.
+At this model size most of a one-window call is operator overhead, so the path runs in ONNX
+Runtime (exported from the model once, at start-up, in a few seconds) and computes the last frame
+alone (``AEPM.last_frame_estimates``; a causal model is required). On this 2-core CPU, one
+thread, one window: 2.1 ms against 2.6 ms TorchScript (deprecated as of torch 2.13), 3.7 ms
+eager and 4.5 ms ``torch.export``; ``torch.compile`` is no faster and takes half a minute to
+start. A stream can do better still: with causal temporal attention nothing of a window's first
+F-1 frames depends on its last, so :meth:`WindowEstimator.prefixes` computes them while the last
+frame is awaited, and :meth:`WindowEstimator.next_frames` finishes the window from that frame
+alone (0.4 ms). All three are tested equal to the evaluation path; each takes any batch size.
 """
 
+import io
 import warnings
 
 import numpy as np
+import onnxruntime
 import torch
 from torch import nn
 
@@ -30,22 +33,66 @@ class _LastFrameKnee(nn.Module):
         return self.model.denormalise(samples)[:, :, 0, self.model.config.knee_index]
 
 
+class _PrefixCache(nn.Module):
+    def __init__(self, model: AEPM) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, prefixes: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """(B, F-1, T, C) raw tokens -> the temporal blocks' keys and values (``encode_prefix``)."""
+        return tuple(self.model.encode_prefix(self.model.normalise(prefixes)))
+
+
+class _NextFrameKnee(nn.Module):
+    def __init__(self, model: AEPM) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, frames: torch.Tensor, *cache: torch.Tensor) -> torch.Tensor:
+        """(B, T, C) raw tokens of the windows' last frames and their prefixes' cache -> (B, N, C)
+        raw knee-token samples."""
+        samples = self.model.next_frame_estimates(self.model.normalise(frames), list(cache))  # (B, N, 1, T, C)
+        return self.model.denormalise(samples)[:, :, 0, self.model.config.knee_index]
+
+
+def onnx_session(module: nn.Module, examples: tuple[torch.Tensor, ...], inputs: dict[str, str],
+                 outputs: dict[str, str]) -> onnxruntime.InferenceSession:  # fmt: skip
+    """``module`` exported to ONNX and loaded in ONNX Runtime on one thread. ``inputs`` and
+    ``outputs`` name them, in order, each with the name of its first axis, of any size."""
+    buffer = io.BytesIO()
+    axes = {name: {0: axis} for name, axis in (inputs | outputs).items()}
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the TorchScript-based exporter's deprecation notice
+        torch.onnx.export(module.eval(), examples, buffer, input_names=list(inputs), output_names=list(outputs),
+                          dynamic_axes=axes, dynamo=False, opset_version=17)  # fmt: skip
+    options = onnxruntime.SessionOptions()
+    options.intra_op_num_threads = options.inter_op_num_threads = 1  # a few windows: threads only add waits
+    options.execution_mode = onnxruntime.ExecutionMode.ORT_SEQUENTIAL
+    options.log_severity_level = 3
+    return onnxruntime.InferenceSession(buffer.getvalue(), options, providers=["CPUExecutionProvider"])
+
+
+class Prefix:
+    """What :meth:`WindowEstimator.prefixes` computed of one window's first F-1 frames."""
+
+    def __init__(self, cache: list[np.ndarray]) -> None:
+        self.cache = cache  # per layer the keys, then the values, each (T, heads, F-1, D/heads)
+
+
 class WindowEstimator:
     """Call it with one (F, T, C) window of raw tokens, oldest frame first, or ``batch`` with several."""
 
-    def __init__(self, model: AEPM, max_windows: int = 1) -> None:
-        """``max_windows``: the most windows one pass should take (the devices served)."""
+    def __init__(self, model: AEPM) -> None:
         config = model.config
-        module = _LastFrameKnee(model.eval())
         self.shape = (config.n_frames, config.n_tokens, config.in_channels)
-        self._traced: dict[int, torch.jit.ScriptModule] = {}
-        size = 1
-        while size <= max(max_windows, 1):
-            example = torch.zeros(size, *self.shape)
-            with torch.no_grad(), warnings.catch_warnings():
-                warnings.simplefilter("ignore", DeprecationWarning)
-                self._traced[size] = torch.jit.freeze(torch.jit.trace(module, (example,)).eval())
-            size *= 2
+        window = torch.zeros(2, *self.shape)
+        self._window = onnx_session(_LastFrameKnee(model), (window,), {"windows": "windows"}, {"samples": "windows"})
+        cache = _PrefixCache(model.eval())(window[:, :-1])
+        # the cache's first axis is B·T, a sequence per window and token
+        self._cache_names = {f"cache{i}": "sequences" for i in range(len(cache))}
+        self._prefix = onnx_session(_PrefixCache(model), (window[:, :-1],), {"prefixes": "windows"}, self._cache_names)
+        self._next = onnx_session(_NextFrameKnee(model), (window[:, -1], *cache),
+                                  {"frames": "windows"} | self._cache_names, {"samples": "windows"})  # fmt: skip
 
     def __call__(self, window: np.ndarray) -> np.ndarray:
         """(N, C) knee-token samples (rotation vectors, or the paper preset's exp-map)."""
@@ -55,11 +102,23 @@ class WindowEstimator:
         """(B, F, T, C) windows -> (B, N, C) knee-token samples, in one forward pass."""
         if windows.shape[1:] != self.shape:
             raise ValueError(f"a window is {self.shape} tokens, not {windows.shape[1:]}")
-        inputs = torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32))
-        parts, start = [], 0
-        with torch.no_grad():
-            for size in sorted(self._traced, reverse=True):  # the largest graphs first
-                while len(windows) - start >= size:
-                    parts.append(self._traced[size](inputs[start : start + size]).numpy())
-                    start += size
-        return np.concatenate(parts)
+        return self._window.run(None, {"windows": np.ascontiguousarray(windows, dtype=np.float32)})[0]
+
+    def prefixes(self, prefixes: np.ndarray) -> list[Prefix]:
+        """(B, F-1, T, C) the first frames of the windows to come -> what ``next_frames`` needs of
+        them: a stream computes it while it waits for the windows' last frames."""
+        shape = (self.shape[0] - 1, *self.shape[1:])
+        if prefixes.shape[1:] != shape:
+            raise ValueError(f"a window's prefix is {shape} tokens, not {prefixes.shape[1:]}")
+        cache = self._prefix.run(None, {"prefixes": np.ascontiguousarray(prefixes, dtype=np.float32)})
+        n_tokens = self.shape[1]  # each (B·T, heads, F-1, D/heads), window-major
+        return [Prefix([c[i * n_tokens : (i + 1) * n_tokens] for c in cache]) for i in range(len(prefixes))]
+
+    def next_frames(self, frames: np.ndarray, prefixes: list[Prefix]) -> np.ndarray:
+        """(B, T, C) the windows' last frames and their ``prefixes`` -> (B, N, C) knee-token samples,
+        as ``batch`` of the whole windows, at a fraction of its cost."""
+        if frames.shape[1:] != self.shape[1:] or len(frames) != len(prefixes):
+            raise ValueError(f"one frame of {self.shape[1:]} tokens per prefix, not {frames.shape}")
+        caches = zip(*(p.cache for p in prefixes), strict=True)
+        feed = {name: np.concatenate(layer) for name, layer in zip(self._cache_names, caches, strict=True)}
+        return self._next.run(None, {"frames": np.ascontiguousarray(frames, dtype=np.float32), **feed})[0]

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from aepm.mirror import mirror_windows
 from aepm.model import AEPM, AEPMConfig
@@ -63,6 +64,9 @@ class TrainSettings:
     perturb_inputs: bool = False  # IMU-like errors on the inputs (aepm/perturbation.py); the targets stay clean
     mirror_probability: float = 0.0  # share of windows mirrored left for right (aepm/mirror.py)
     hold_out_calibration: bool = False  # leave the calibration split's subjects out of training
+    # Validation RMSE swings by 2-3 deg from epoch to epoch at lr 1e-3: an exponential moving average
+    # of the weights (decay per step; 0: none) is what is validated, kept and shipped.
+    ema_decay: float = 0.0
     datasets: tuple[str, ...] = field(default_factory=tuple)  # default: PRESET_DATASETS
 
     def model_config(self) -> AEPMConfig:
@@ -169,6 +173,10 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     model.input_mean.copy_(torch.from_numpy(mean))
     model.input_std.copy_(torch.from_numpy(std))
     optimizer = torch.optim.AdamW(model.parameters(), lr=settings.lr, weight_decay=settings.weight_decay)
+    averaged = (
+        AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(settings.ema_decay), use_buffers=True)
+        if settings.ema_decay else None
+    )  # fmt: skip
     weights = loss_weights(config, settings)
     perturbation = TokenPerturbation()
     state = {"epoch": 0, "best_rmse_deg": math.inf, "best_epoch": -1, "wall_s": 0.0}
@@ -178,6 +186,8 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             raise ValueError(f"{checkpoint_path} was made with other settings; use another --run-dir or --fresh")
         model.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
+        if averaged is not None:
+            averaged.load_state_dict(saved["averaged"])
         torch.set_rng_state(saved["torch_rng"])
         state = saved["state"]
         print(f"resuming {run_dir} at epoch {state['epoch']}", file=sys.stderr)
@@ -218,14 +228,17 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             if settings.grad_clip:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), settings.grad_clip)
             optimizer.step()
+            if averaged is not None:
+                averaged.update_parameters(model)
             losses.append(loss.item())
             done += len(starts)
             progress.update(done, float(np.mean(losses[-50:])))
         train_s = time.perf_counter() - epoch_start
-        rmse = validation_rmse_deg(model, validation, validation_starts, settings.preset)
+        kept = model if averaged is None else averaged.module  # the weights validated and shipped
+        rmse = validation_rmse_deg(kept, validation, validation_starts, settings.preset)
         if rmse < state["best_rmse_deg"]:
             state["best_rmse_deg"], state["best_epoch"] = rmse, epoch
-            _save_atomic({"config": config.as_dict(), "model": model.state_dict()}, run_dir / "best.pt")
+            _save_atomic({"config": config.as_dict(), "model": kept.state_dict()}, run_dir / "best.pt")
         state["epoch"] = epoch + 1
         state["wall_s"] += time.perf_counter() - epoch_start
         record = {
@@ -244,6 +257,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             {
                 "settings": _comparable(settings), "model": model.state_dict(),
                 "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(), "state": state,
+                **({} if averaged is None else {"averaged": averaged.state_dict()}),
             },
             checkpoint_path,
         )  # fmt: skip

@@ -5,7 +5,8 @@ Training throughput (windows/s, batch 128, 2 threads) at the paper's model size:
 its code does (8 heads, attention computed step by step, decoders and loss on every frame); "fast"
 is what `kneestream train` runs (fused attention, our head count, causal temporal attention).
 Then one-window streaming inference latency on one thread: the paper's model run eagerly on the
-whole window against our serving path (last frame only, traced).
+whole window against our serving path (last frame only, in ONNX Runtime), whole and as a stream
+splits it (the window's first frames between frames, then its last frame alone).
 
     python bench/aepm_speed.py [--steps 20]
 """
@@ -13,6 +14,7 @@ whole window against our serving path (last frame only, traced).
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 
 import torch
 
@@ -42,23 +44,28 @@ def training_windows_per_s(config: AEPMConfig, steps: int, batch_size: int = 128
     return batch_size / statistics.median(timings)
 
 
-def streaming_latency_ms(config: AEPMConfig, serving: bool, repeats: int = 300) -> float:
-    """Median time for one window: the paper's way (the whole window's estimates, eagerly) or our
-    serving path (``aepm.serving.WindowEstimator``: the last frame alone, traced)."""
+def streaming_latency_ms(config: AEPMConfig, path: str, repeats: int = 300) -> float:
+    """Median time for one window: ``paper``, the whole window's estimates eagerly as the paper's
+    code does; ``window``, our serving path on the whole window (``WindowEstimator.batch``: the last
+    frame alone, in ONNX Runtime); ``prefix`` and ``next``, the stream's split of that work
+    (``WindowEstimator.prefixes``, done between frames, and ``next_frames``, what is left once the
+    window's last frame is in: the wait a stream sees)."""
     model = AEPM(config).eval()
     window = torch.randn(1, config.n_frames, config.n_tokens, config.in_channels)
-    if serving:
-        estimator = WindowEstimator(model)
-        array = window[0].numpy()
-
-        def run() -> None:
-            estimator(array)
-    else:
+    run: Callable[[], object]
+    if path == "paper":
 
         def run() -> None:
             with torch.no_grad():
                 model.estimates(model.normalise(window))
-
+    else:
+        estimator, array = WindowEstimator(model), window.numpy()
+        prefixes = estimator.prefixes(array[:, :-1])
+        run = {
+            "window": lambda: estimator.batch(array),
+            "prefix": lambda: estimator.prefixes(array[:, :-1]),
+            "next": lambda: estimator.next_frames(array[:, -1], prefixes),
+        }[path]
     timings = []
     for _ in range(repeats):
         started = time.perf_counter()
@@ -75,12 +82,14 @@ def main() -> None:
     paper_rate = training_windows_per_s(PAPER, args.steps)
     fast_rate = training_windows_per_s(FAST, args.steps)
     torch.set_num_threads(1)
-    paper_ms = streaming_latency_ms(PAPER, serving=False)
-    fast_ms = streaming_latency_ms(FAST, serving=True)
+    paper_ms = streaming_latency_ms(PAPER, "paper")
+    fast_ms = {path: streaming_latency_ms(FAST, path) for path in ("window", "prefix", "next")}
     print(f"fast path: {FAST}")
-    print("                          paper-faithful     fast   ratio")
-    print(f"training (windows/s, 2t)  {paper_rate:14.0f} {fast_rate:8.0f} {fast_rate / paper_rate:6.2f}x")
-    print(f"streaming (ms/window, 1t) {paper_ms:14.2f} {fast_ms:8.2f} {paper_ms / fast_ms:6.2f}x")
+    print("                                      paper-faithful     fast   ratio")
+    print(f"training (windows/s, 2t)              {paper_rate:14.0f} {fast_rate:8.0f} {fast_rate / paper_rate:6.2f}x")
+    for path, label in (("window", "one window"), ("next", "stream: after the last frame"),
+                        ("prefix", "stream: between frames")):  # fmt: skip
+        print(f"{label + ' (ms, 1t)':37} {paper_ms:14.2f} {fast_ms[path]:8.2f} {paper_ms / fast_ms[path]:6.2f}x")
 
 
 if __name__ == "__main__":

@@ -60,6 +60,8 @@ def _train(args: argparse.Namespace) -> int:
     data_root = args.data or default_data_root()
     if data_root is None:
         raise ValueError("no shared data folder found; pass --data DIR")
+    if not 0.0 <= args.ema < 1.0:
+        raise ValueError(f"--ema is a decay per step, at least 0 and below 1, not {args.ema}")
     if not 0.0 <= args.mirror <= 1.0:
         raise ValueError(f"--mirror is a share of windows, between 0 and 1, not {args.mirror}")
     run_dir = args.run_dir or Path("runs") / args.sensors
@@ -71,7 +73,7 @@ def _train(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, lr=args.lr, max_epochs=args.epochs, windows_per_epoch=args.windows_per_epoch,
         stage_two_epoch=args.stage_two_epoch, patience=args.patience, threads=args.threads,
         max_minutes=args.max_minutes, perturb_inputs=args.sensors != "paper" if args.perturb is None else args.perturb,
-        mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration,
+        mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration, ema_decay=args.ema,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -196,6 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--max-minutes", type=float, default=0.0, help="stop (resumably) after this long")
     fit.add_argument("--fresh", action="store_true", help="start over instead of resuming")
     fit.add_argument("--mirror", type=float, default=0.0, help="share of windows mirrored left for right (0-1)")
+    fit.add_argument(
+        "--ema",
+        type=float,
+        default=_TRAIN_DEFAULTS.ema_decay,
+        help="decay per step of the weights' moving average that is validated and kept (0: none)",
+    )
     fit.add_argument(
         "--perturb", action=argparse.BooleanOptionalAction, default=None,
         help="IMU-like input errors (default: on for the sensor presets, off for paper)",

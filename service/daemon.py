@@ -42,7 +42,7 @@ from imu_pose.segments import SEGMENTS
 from service.calibration_store import CalibrationStore
 from service.inbox import Inbound, Inbox
 from service.messages import ImuBatch, KneeEstimate, parse_imu_batch
-from service.pipeline import DevicePipeline, PendingFrame, PipelineSettings
+from service.pipeline import DevicePipeline, PendingFrame, PipelineSettings, aepm_samples, prefixes_wanted
 from service.sensor_clock import LEAD_TOLERANCE_S, SensorClockWatch, SensorOffsets
 from service.settings import DEVICE_NAME, ServeSettings
 from service.zenoh_session import open_session
@@ -110,8 +110,7 @@ class Daemon:
         torch.set_num_threads(1)
         self.preset = PRESETS[settings.sensors]
         self.any_device = settings.served == ["*"]
-        served = settings.max_devices if self.any_device else len(settings.served)
-        self.estimator = WindowEstimator(model, served)  # built once: new calibrations reuse it
+        self.estimator = WindowEstimator(model)  # built once: new calibrations reuse it
         self.devices: dict[str, DeviceState] = {}
         self._lock = threading.Lock()  # the worker's state, against status queries
         self.counters: Counter[str] = Counter()  # of messages no device may own
@@ -346,15 +345,15 @@ class Daemon:
 
     def _estimate(self, pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]]) -> None:
         """AEPM and the thigh estimator once on every window of the pass, then each frame's fusion
-        and publication in order. (The model in a thread of its own, overlapping the next pass's
-        filters, was slower: 12 against 9 ms p99 for one device, 40 against 25 for two; the
-        hand-over and the interpreter lock cost more than the overlap gave.)"""
-        windows = [frame.window for _, _, frame in pending if frame.window is not None]
-        samples = iter(self.estimator.batch(np.stack(windows)) if windows else ())
+        and publication in order; then AEPM's work on the next windows' first frames, so that the
+        next frame, when it comes, waits for its own part alone. (The model in a thread of its own,
+        overlapping the next pass's filters, was slower: 12 against 9 ms p99 for one device, 40
+        against 25 for two; the hand-over and the interpreter lock cost more than the overlap gave.)"""
+        samples = aepm_samples(self.estimator, [frame for _, _, frame in pending])
         thigh_windows = [frame.thigh_window for _, _, frame in pending if frame.thigh_window is not None]
         thighs = iter(self.thigh.estimate_windows(np.stack(thigh_windows)) if self.thigh and thigh_windows else ())
-        for device, pipeline, frame in pending:
-            aepm = None if frame.window is None else next(samples)
+        for k, (device, pipeline, frame) in enumerate(pending):
+            aepm = samples.get(k)
             thigh = None if frame.thigh_window is None else RawEstimate(*next(thighs))
             with self._lock:
                 estimate = pipeline.finish(frame, aepm, thigh)
@@ -363,6 +362,13 @@ class Daemon:
                 device.counters["published"] += 1
                 device.last_estimate = estimate
             self._publishers[device.name].put(estimate.model_dump_json())
+        self._prepare_prefixes(list({id(p): p for _, p, _ in pending}.values()))
+
+    def _prepare_prefixes(self, pipelines: list[DevicePipeline]) -> None:
+        prefixes = prefixes_wanted(self.estimator, pipelines)  # the model, outside the lock
+        with self._lock:
+            for pipeline, prefix in prefixes:
+                pipeline.set_prefix(prefix)
 
     def _watch_inputs(self) -> None:
         """``no_input`` for a device that was estimating and has gone quiet (wall time)."""

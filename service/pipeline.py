@@ -16,8 +16,10 @@ than published late.
 
 The daemon serves several devices with one forward pass: :meth:`DevicePipeline.advance` returns the
 frames a batch completes, with AEPM's window; the daemon runs the model on the windows of every
-device together and hands each frame its samples in :meth:`DevicePipeline.finish`.
-:meth:`DevicePipeline.push` does both for one device.
+device together (:func:`aepm_samples`) and hands each frame its samples in
+:meth:`DevicePipeline.finish`. Between frames it computes what AEPM can of the next windows
+(their first 24 frames, :func:`prefixes_wanted`), so that a frame, once its last sample is in,
+waits for AEPM's work on that frame alone. :meth:`DevicePipeline.push` does all this for one device.
 """
 
 import math
@@ -29,7 +31,7 @@ import numpy as np
 
 from aepm.evaluate import MIN_STD_DEG
 from aepm.model import AEPM
-from aepm.serving import WindowEstimator
+from aepm.serving import Prefix, WindowEstimator
 from aepm.windows import MODEL_RATE_HZ, flexion_from_knee_token
 from fusion.calibrated import CalibratedFusion
 from fusion.calibrated import SourceEstimate as RawEstimate
@@ -64,6 +66,7 @@ class PendingFrame:
     window: np.ndarray | None  # (F, T, C) AEPM's input; None when a sensor of the preset is silent
     thigh_window: np.ndarray | None  # (W, 3) the thigh estimator's; None without it or its sensor
     received_s: float  # arrival (perf_counter) of the message that completed the frame
+    prefix: Prefix | None = None  # AEPM's work on the window's first frames, done before it came
 
 
 class DevicePipeline:
@@ -95,6 +98,9 @@ class DevicePipeline:
         self.window: deque[np.ndarray] = deque(maxlen=model.config.n_frames)
         self.thigh_window: deque[np.ndarray] = deque(maxlen=thigh.config.n_frames if thigh else 1)
         self.next_frame = 0  # index on the model-rate grid
+        self._window_end = -1  # the index of the window's newest frame
+        self._prefix: tuple[int, Prefix] | None = None  # for the frame of that index
+        self.frames_from_prefix = 0  # frames whose AEPM window was finished from its last frame
         self.last_t_s = dict.fromkeys(self.preset.segments, -math.inf)
         self.publishing = False  # from the first estimate on, every frame is published
         self.frames_skipped = 0
@@ -111,11 +117,13 @@ class DevicePipeline:
     def push(self, segment: str, batch: ImuBatch, received_s: float | None = None) -> list[KneeEstimate]:
         """One sensor's batch; returns the estimates of the frames it completes."""
         frames = self.advance(segment, batch, time.perf_counter() if received_s is None else received_s)
+        samples = aepm_samples(self.estimator, frames)
         estimates = []
-        for frame in frames:
-            samples = None if frame.window is None else self.estimator(frame.window)
+        for k, frame in enumerate(frames):
             thigh = None if frame.thigh_window is None else self.thigh.estimate_window(frame.thigh_window)  # type: ignore[union-attr]
-            estimates.append(self.finish(frame, samples, None if thigh is None else RawEstimate(*thigh)))
+            estimates.append(self.finish(frame, samples.get(k), None if thigh is None else RawEstimate(*thigh)))
+        for pipeline, prefix in prefixes_wanted(self.estimator, [self]):
+            pipeline.set_prefix(prefix)
         return [e for e in estimates if e is not None]
 
     def advance(self, segment: str, batch: ImuBatch, received_s: float) -> list[PendingFrame]:
@@ -171,10 +179,19 @@ class DevicePipeline:
             MODEL_RATE_HZ, (*front.segments, "r_shank"), np.concatenate([front.quats, shank], axis=1)
         )
         if all(present.values()):
+            if self._window_end != index - 1:
+                self.window.clear()  # frames were skipped: a window is of consecutive frames
             self.window.append(joint_tokens(orientations, self.preset)[-1].astype(np.float32))
+            self._window_end = index
         else:
             self.window.clear()  # a window of stale frames is no window: 25 fresh ones again
         window = np.stack(self.window) if len(self.window) == self.window.maxlen else None
+        prefix = None
+        if self._prefix is not None:
+            if window is not None and self._prefix[0] == index:
+                prefix = self._prefix[1]
+                self.frames_from_prefix += 1
+            self._prefix = None
         thigh_window = None
         if self.thigh is not None:
             if present["r_thigh"]:
@@ -183,7 +200,21 @@ class DevicePipeline:
                 self.thigh_window.clear()
             if len(self.thigh_window) == self.thigh_window.maxlen:
                 thigh_window = np.stack(self.thigh_window)
-        return PendingFrame(t_s, window, thigh_window, received_s)
+        return PendingFrame(t_s, window, thigh_window, received_s, prefix)
+
+    def prefix_wanted(self) -> np.ndarray | None:
+        """(F-1, T, C) the first frames of the next frame's window, when they are known and their
+        ``Prefix`` is not yet: the daemon computes it between frames, for :meth:`set_prefix`."""
+        n_frames = self.window.maxlen or 0
+        if self._window_end != self.next_frame - 1 or len(self.window) < n_frames - 1:
+            return None
+        if self._prefix is not None and self._prefix[0] == self.next_frame:
+            return None
+        return np.stack(list(self.window)[-(n_frames - 1) :])
+
+    def set_prefix(self, prefix: Prefix) -> None:
+        """The ``Prefix`` of :meth:`prefix_wanted`'s frames, for the next frame."""
+        self._prefix = (self.next_frame, prefix)
 
     def finish(self, frame: PendingFrame, samples: np.ndarray | None, thigh: RawEstimate | None) -> KneeEstimate | None:
         """The frame's estimate from AEPM's (N, C) knee-token samples (None without a window) and the
@@ -207,3 +238,30 @@ class DevicePipeline:
 
 def _message(estimate: RawEstimate | None) -> SourceEstimate | None:
     return None if estimate is None else SourceEstimate(mean_deg=estimate.mean_deg, var_deg2=estimate.var_deg2)
+
+
+def aepm_samples(estimator: WindowEstimator, frames: list[PendingFrame]) -> dict[int, np.ndarray]:
+    """AEPM's (N, C) samples of every frame with a window, by position in ``frames`` (of any
+    devices), in one pass each: from the window's last frame where its prefix was computed before
+    it came, else from the whole window."""
+    samples: dict[int, np.ndarray] = {}
+    nexts = [k for k, f in enumerate(frames) if f.window is not None and f.prefix is not None]
+    wholes = [k for k, f in enumerate(frames) if f.window is not None and f.prefix is None]
+    if nexts:
+        last_frames = np.stack([frames[k].window[-1] for k in nexts])  # type: ignore[index]
+        out = estimator.next_frames(last_frames, [frames[k].prefix for k in nexts])  # type: ignore[misc]
+        samples.update(zip(nexts, out, strict=True))
+    if wholes:
+        samples.update(zip(wholes, estimator.batch(np.stack([frames[k].window for k in wholes])), strict=True))  # type: ignore[misc]
+    return samples
+
+
+def prefixes_wanted(estimator: WindowEstimator, pipelines: list[DevicePipeline]) -> list[tuple[DevicePipeline, Prefix]]:
+    """AEPM's work on the next frames' windows that needs no new sample, in one pass for every
+    pipeline that wants it: done between frames, the next frame waits only for what its own
+    samples add. The caller hands each pipeline its prefix (:meth:`DevicePipeline.set_prefix`)."""
+    wanted = [(p, w) for p in pipelines if (w := p.prefix_wanted()) is not None]
+    if not wanted:
+        return []
+    prefixes = estimator.prefixes(np.stack([w for _, w in wanted]))
+    return [(pipeline, prefix) for (pipeline, _), prefix in zip(wanted, prefixes, strict=True)]

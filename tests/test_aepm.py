@@ -33,19 +33,41 @@ def test_fast_model_equals_reference(causal, n_heads):
         torch.testing.assert_close(samples[i], ref_samples, atol=1e-5, rtol=0)
 
 
-@pytest.mark.parametrize("fused", [True, False])
-def test_last_frame_path_equals_the_whole_window(fused):
-    """The streaming path computes the last frame alone; it must give the same samples."""
-    torch.manual_seed(3)
+def _random_causal_model(seed: int, fused: bool) -> AEPM:
+    """Weights far from their initial values, so that no part of the network is close to neutral."""
+    torch.manual_seed(seed)
     model = AEPM(AEPMConfig(causal=True, n_heads=2, fused_attention=fused)).eval()
     with torch.no_grad():
         for parameter in model.parameters():
             parameter.normal_(0.0, 0.3)
+    return model
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_last_frame_path_equals_the_whole_window(fused):
+    """The streaming path computes the last frame alone; it must give the same samples."""
+    model = _random_causal_model(3, fused)
+    with torch.no_grad():
         windows = torch.randn(4, 25, 16, 3)
         whole = model.estimates(windows)[:, :, -1:]
         torch.testing.assert_close(model.last_frame_estimates(windows), whole, atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="causal"):
         AEPM(AEPMConfig(causal=False)).last_frame_estimates(windows)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_a_prefix_then_its_last_frame_equal_the_whole_window(fused):
+    """A stream computes a window's first frames before its last one comes, then finishes it from
+    that frame alone: the same samples as the whole window's."""
+    model = _random_causal_model(5, fused)
+    with torch.no_grad():
+        windows = torch.randn(3, 25, 16, 3)
+        cache = model.encode_prefix(windows[:, :-1])
+        assert len(cache) == 2 * model.config.depth and cache[0].shape == (3 * 16, 2, 24, 16)
+        split = model.next_frame_estimates(windows[:, -1], cache)
+        torch.testing.assert_close(split, model.last_frame_estimates(windows), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="causal"):
+        AEPM(AEPMConfig(causal=False)).next_frame_estimates(windows[:, -1], cache)
 
 
 def test_causal_estimates_ignore_later_frames():
@@ -177,7 +199,7 @@ def test_serving_path_equals_the_evaluation_path():
     tokens = np.random.default_rng(0).normal(size=(40, 16, 3)).astype(np.float32)
     track = TokenTrack("random", "random", tokens, np.zeros(40))
     evaluated = estimate_track(model, track, "full")
-    serve = WindowEstimator(model, max_windows=3)  # graphs of 1 and 2 windows
+    serve = WindowEstimator(model)
     for end in (25, 33, 40):
         samples = serve(tokens[end - 25 : end])  # (N, 3)
         flexion = Rotation.from_rotvec(samples).as_euler("XZY", degrees=True)[:, 0]
@@ -185,5 +207,13 @@ def test_serving_path_equals_the_evaluation_path():
     windows = np.stack([tokens[end - 25 : end] for end in (25, 33, 40)])
     together = serve.batch(windows)  # (3, N, 3): the windows of three devices in one pass
     np.testing.assert_allclose(together, np.stack([serve(w) for w in windows]), atol=1e-5)
+    prefixes = serve.prefixes(windows[:, :-1])  # the streaming split, three devices at once
+    np.testing.assert_allclose(serve.next_frames(windows[:, -1], prefixes), together, atol=1e-5)
+    reordered = serve.next_frames(windows[[2, 0], -1], [prefixes[2], prefixes[0]])  # any devices, any order
+    np.testing.assert_allclose(reordered, together[[2, 0]], atol=1e-5)
     with pytest.raises(ValueError, match="a window is"):
         serve(tokens[:24])
+    with pytest.raises(ValueError, match="prefix is"):
+        serve.prefixes(windows)
+    with pytest.raises(ValueError, match="one frame"):
+        serve.next_frames(windows[:, -1], prefixes[:2])

@@ -69,6 +69,9 @@ def test_live_estimates_equal_offline_evaluation(data_root):
                 assert live[index].var_deg2 == pytest.approx(float(fused.var_deg2[k]), rel=1e-4)
             compared += 1
     assert compared >= len(offline.mean_deg) - 2  # the stream's last frames may end with it
+    # Both of AEPM's paths gave those numbers: most windows were finished from their last frame on
+    # a prefix made beforehand; where a batch completes several frames, the later ones are whole.
+    assert compared / 2 < pipeline.frames_from_prefix < compared
     assert all(e.status in ("ok", "degraded") and np.isfinite(e.angle_deg) for e in estimates)
 
 
