@@ -110,11 +110,12 @@ def _synthetic_h36m(root: Path) -> None:
             (folder / f"walking_{take}.txt").write_text("\n".join(rows) + "\n")
 
 
-def test_training_resumes_exactly_and_learns(tmp_path):
+@pytest.mark.parametrize("ema_decay", [0.0, 0.9])
+def test_training_resumes_exactly_and_learns(tmp_path, ema_decay):
     _synthetic_h36m(tmp_path / "data")
     common = dict(
         data_root=str(tmp_path / "data"), windows_per_epoch=256, batch_size=64, max_epochs=3,
-        stage_two_epoch=2, validation_windows=64, threads=1,
+        stage_two_epoch=2, validation_windows=64, threads=1, ema_decay=ema_decay,
     )  # fmt: skip
     straight = train(TrainSettings(run_dir=str(tmp_path / "straight"), **common))
     interrupted = TrainSettings(run_dir=str(tmp_path / "resumed"), **common)
@@ -129,6 +130,16 @@ def test_training_resumes_exactly_and_learns(tmp_path):
     assert len(log) == 3
     model = load_model(tmp_path / "straight" / "best.pt")
     assert model.config.knee_index == 2 and model.config.causal
+    saved = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
+    assert ("averaged" in saved) == bool(ema_decay)
+    if ema_decay:  # the moving average resumes exactly too, and it is what is validated and kept
+        straight_average = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)["averaged"]
+        for name, value in saved["averaged"].items():
+            torch.testing.assert_close(value, straight_average[name], atol=0, rtol=0)
+        assert saved["state"]["best_epoch"] == 2  # it learns: the last epoch's average is kept
+        kept = torch.load(tmp_path / "resumed" / "best.pt", weights_only=True)["model"]
+        torch.testing.assert_close(kept["embed.weight"], saved["averaged"]["module.embed.weight"], atol=0, rtol=0)
+        assert not torch.equal(kept["embed.weight"], saved["model"]["embed.weight"])
 
 
 def test_evaluation_scores_a_perfect_and_a_wrong_estimate():
