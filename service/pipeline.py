@@ -83,6 +83,11 @@ class DevicePipeline:
         ``calibrations``: the variance recalibrations (default: none, each source's own variance);
         ``calibration``: the sensors' calibration when known from before (then no protocol)."""
         self.settings = settings
+        self.outputs_per_frame = round(settings.output_rate_hz / MODEL_RATE_HZ)
+        if self.outputs_per_frame < 1 or abs(self.outputs_per_frame * MODEL_RATE_HZ - settings.output_rate_hz) > 1e-9:
+            raise ValueError(
+                f"the output rate must be a multiple of {MODEL_RATE_HZ:g} Hz, not {settings.output_rate_hz:g}"
+            )
         self.preset = PRESETS[settings.preset]
         if model.config.n_tokens != self.preset.n_tokens:
             raise ValueError(f"the model reads {model.config.n_tokens} tokens, preset {settings.preset} has "
@@ -104,11 +109,6 @@ class DevicePipeline:
         self.last_t_s = dict.fromkeys(self.preset.segments, -math.inf)
         self.publishing = False  # from the first estimate on, every frame is published
         self.frames_skipped = 0
-        self.outputs_per_frame = round(settings.output_rate_hz / MODEL_RATE_HZ)
-        if self.outputs_per_frame < 1 or abs(self.outputs_per_frame * MODEL_RATE_HZ - settings.output_rate_hz) > 1e-9:
-            raise ValueError(
-                f"the output rate must be a multiple of {MODEL_RATE_HZ:g} Hz, not {settings.output_rate_hz:g}"
-            )
         self._predictions: deque[float] = deque()  # times between the last frame and the next
 
     def frame_time_s(self, index: int) -> float:
