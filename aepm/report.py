@@ -40,11 +40,13 @@ def markdown_table(report: dict) -> str:
         "| category | frames | mean RMSE | paper mean RMSE | best RMSE | euler3 RMSE | ±1σ | ±2σ | NLL | z² |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    ours_vs_paper = []
+    ours_vs_paper, euler3_vs_paper = [], []
     for name, s in report["categories"].items():
         paper = H36M_S5_MEAN_RMSE_DEG.get(name)
         if paper is not None:
             ours_vs_paper.append((s["mean_rmse_deg"], paper))
+            if s["euler3_rmse_deg"] is not None:
+                euler3_vs_paper.append((s["euler3_rmse_deg"], paper))
         lines.append(
             f"| {name} | {s['n_frames']} | {s['mean_rmse_deg']:.2f} | {'' if paper is None else f'{paper:.2f}'} "
             f"| {s['best_rmse_deg']:.2f} | {_number(s['euler3_rmse_deg'])} | {s['coverage_1sigma']:.2f} "
@@ -56,13 +58,20 @@ def markdown_table(report: dict) -> str:
         f"| {_number(o['euler3_rmse_deg'])} | {o['coverage_1sigma']:.2f} | {o['coverage_2sigma']:.2f} "
         f"| {o['nll']:.2f} | {o['mean_z2']:.2f} |"
     )
-    if ours_vs_paper:
-        ours, paper = np.mean([p[0] for p in ours_vs_paper]), np.mean([p[1] for p in ours_vs_paper])
-        better = sum(a < b for a, b in ours_vs_paper)
+    for pairs, metric in ((ours_vs_paper, "mean RMSE (flexion)"), (euler3_vs_paper, "euler3 RMSE")):
+        if pairs:
+            ours, paper = np.mean([p[0] for p in pairs]), np.mean([p[1] for p in pairs])
+            better = sum(a < b for a, b in pairs)
+            lines += [
+                "",
+                f"Our {metric} over the {len(pairs)} categories the paper reports: ours {ours:.2f}, paper "
+                f"{paper:.2f}; ours lower in {better} of {len(pairs)}.",
+            ]
+    if euler3_vs_paper:
         lines += [
             "",
-            f"Over the {len(ours_vs_paper)} categories the paper reports: ours {ours:.2f}, paper {paper:.2f}; "
-            f"ours lower in {better} of {len(ours_vs_paper)}.",
+            "The paper's code scores the knee's three Euler angles, two of them forced to zero, averaged per "
+            "frame: we believe its figures compare with our euler3 RMSE (README, \"The AEPM model\").",
         ]
     return "\n".join(lines) + "\n"
 

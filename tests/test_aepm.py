@@ -193,7 +193,13 @@ def test_evaluate_and_attention_commands_write_their_outputs(tmp_path):
     assert content["protocol"] == "last-frame" and content["weights"]["sha256"]
     assert set(content["overall"]) >= {"mean_rmse_deg", "best_rmse_deg", "euler3_rmse_deg", "coverage_1sigma", "nll"}
     assert content["categories"]["walking"]["n_frames"] == 2 * (160 - 24)
-    assert "| walking |" in report.with_suffix(".md").read_text()
+    table = report.with_suffix(".md").read_text()
+    assert "| walking |" in table
+    walking = content["categories"]["walking"]
+    metrics = (("mean RMSE (flexion)", walking["mean_rmse_deg"]), ("euler3 RMSE", walking["euler3_rmse_deg"]))
+    for metric, ours in metrics:
+        # beside the paper's figure for walking, 3.45 deg, in either metric: like with like as well
+        assert f"Our {metric} over the 1 categories the paper reports: ours {ours:.2f}, paper 3.45" in table
     assert len(list((tmp_path / "out" / "report").glob("*.png"))) == 2
     out = tmp_path / "attention"
     assert main(["attention", files[0], "--format", "h36m", "--weights", str(weights), "--out", str(out)]) == 0
