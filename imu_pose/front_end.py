@@ -73,9 +73,15 @@ class _SensorTrack:
         """[w, x, y, z] orientations slerped onto ``grid_s`` (clipped to the samples so far)."""
         return slerp_tracks([self], grid_s)[:, 0]
 
+    def output(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) times and (N, 4) [w, x, y, z] orientations so far, joined into one array each once."""
+        if len(self.times) > 1:
+            self.times, self.wxyz = [np.concatenate(self.times)], [np.concatenate(self.wxyz)]
+        return self.times[0], self.wxyz[0]
+
     def forget_before(self, t_s: float) -> None:
         """Drop the output older than the last sample before ``t_s`` (a live stream's memory)."""
-        times, wxyz = np.concatenate(self.times), np.concatenate(self.wxyz)
+        times, wxyz = self.output()
         keep = max(int(np.searchsorted(times, t_s, side="right")) - 1, 0)
         self.times, self.wxyz = [times[keep:]], [wxyz[keep:]]
 
@@ -90,13 +96,13 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray
     """
     first, second, alpha = [], [], []
     for track in tracks:
-        times, wxyz = np.concatenate(track.times), np.concatenate(track.wxyz)
-        t = np.clip(grid_s, times[0], times[-1])
+        times, wxyz = track.output()
+        t = np.minimum(np.maximum(grid_s, times[0]), times[-1])  # np.clip, without its overhead per call
         if len(times) == 1:
             index = np.zeros(len(t), int)
             first.append(wxyz[index]), second.append(wxyz[index]), alpha.append(np.zeros(len(t)))
             continue
-        index = np.clip(np.searchsorted(times, t) - 1, 0, len(times) - 2)  # as Slerp: [t_i, t_i+1)
+        index = np.minimum(np.maximum(np.searchsorted(times, t) - 1, 0), len(times) - 2)  # as Slerp: [t_i, t_i+1)
         first.append(wxyz[index]), second.append(wxyz[index + 1])
         alpha.append((t - times[index]) / (times[index + 1] - times[index]))
     # (S, F, 4) -> (F·S,) rotations, frame-major
