@@ -74,13 +74,18 @@ class _SensorTrack:
         return slerp_tracks([self], grid_s)[:, 0]
 
     def output(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N,) times and (N, 4) [w, x, y, z] orientations so far, joined into one array each once."""
+        """(N,) times and (N, 4) [w, x, y, z] orientations so far, joined into one array each once;
+        before the first sample, the identity at no time."""
+        if not self.times:
+            return np.array([-np.inf]), np.array([[1.0, 0.0, 0.0, 0.0]])
         if len(self.times) > 1:
             self.times, self.wxyz = [np.concatenate(self.times)], [np.concatenate(self.wxyz)]
         return self.times[0], self.wxyz[0]
 
     def forget_before(self, t_s: float) -> None:
         """Drop the output older than the last sample before ``t_s`` (a live stream's memory)."""
+        if not self.times:
+            return
         times, wxyz = self.output()
         keep = max(int(np.searchsorted(times, t_s, side="right")) - 1, 0)
         self.times, self.wxyz = [times[keep:]], [wxyz[keep:]]
@@ -98,7 +103,7 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray
     for track in tracks:
         times, wxyz = track.output()
         t = np.minimum(np.maximum(grid_s, times[0]), times[-1])  # np.clip, without its overhead per call
-        if len(times) == 1:
+        if len(times) == 1:  # one sample so far, or none (the identity: a segment not yet present)
             index = np.zeros(len(t), int)
             first.append(wxyz[index]), second.append(wxyz[index]), alpha.append(np.zeros(len(t)))
             continue

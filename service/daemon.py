@@ -211,10 +211,27 @@ class Daemon:
                     if time.perf_counter() - item.received_s > self.settings.max_queue_age_s:
                         self._stale(item.device)  # it waited in this pass: as in the inbox, dropped
                         continue
-                    pending += self._accept(item)
-            self._estimate(pending)
+                    try:
+                        pending += self._accept(item)
+                    except Exception:  # a defect, not bad input: logged and counted; the worker goes on
+                        self._internal_error(item.device)
+            try:
+                self._estimate(pending)
+            except Exception:
+                self._internal_error(None)
             with self._lock:
                 self._watch_inputs()
+
+    def _internal_error(self, name: str | None) -> None:
+        """An exception no input should cause: the worker must not die of it (a dead worker serves
+        nothing while Zenoh goes on queueing), so it is counted, logged with its traceback (at most
+        once a second), and the next message is served."""
+        device = self.devices.get(name) if name else None
+        (device.counters if device else self.counters)["internal_errors"] += 1
+        now = time.monotonic()
+        if now - self._logged_s.get("internal_error", -LOG_EVERY_S) >= LOG_EVERY_S:
+            self._logged_s["internal_error"] = now
+            log.exception(json.dumps({"event": "internal_error", "device": name}))
 
     def _accept(self, item: Inbound) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:
         device = self._device(item.device)

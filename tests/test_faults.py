@@ -14,6 +14,7 @@ import pytest
 from aepm.weights import default_weights, load_model
 from service.loopback import AS_FAST_AS_POSSIBLE, LoopbackDaemon, free_endpoint
 from service.messages import KneeEstimate
+from service.pipeline import DevicePipeline
 from service.replay import replay_messages, retimed
 from service.scenario import walk_suit
 from service.zenoh_session import open_session
@@ -84,6 +85,7 @@ def test_a_restarted_daemon_resumes_on_the_kept_calibration(walk, clean, tmp_pat
     second.send(after)
     status = second.close()
     assert status["counters"]["calibrations_resumed"] == 1
+    assert not any(k.startswith("rejected") or k == "internal_errors" for k in status["counters"])
     resumed = second.estimates
     assert all(e.status != "calibrating" for e in resumed)
     start_s = after[0].t_s
@@ -95,6 +97,28 @@ def test_a_restarted_daemon_resumes_on_the_kept_calibration(walk, clean, tmp_pat
     assert len(settled) > 200
     difference = np.array([a - b for a, b in settled])
     assert np.sqrt(np.mean(difference**2)) < 3.0  # as the clean run, once its filters agree again
+
+
+def test_a_defect_leaves_the_worker_serving(walk, clean, monkeypatch):
+    """An exception no input should cause (a defect, injected here in one frame) must not stop the
+    worker, which alone serves every device: counted, logged, and the frame made at the next message."""
+    made = original = DevicePipeline._frame
+
+    def defective(self, index, received_s):
+        nonlocal made
+        if made is original and index > 400:  # once, 8 s of frames after the protocol began
+            made = None
+            raise RuntimeError("an injected defect")
+        return original(self, index, received_s)
+
+    monkeypatch.setattr(DevicePipeline, "_frame", defective)
+    bench = _bench(walk["model"], input_timeout_s=30.0)
+    bench.send(walk["messages"])
+    status = bench.close()
+    assert made is None and status["counters"]["internal_errors"] == 1
+    served = [e for e in bench.estimates if e.status != "calibrating"]
+    assert [e.t for e in served] == [e.t for e in clean]
+    np.testing.assert_allclose([e.angle_deg for e in served], [e.angle_deg for e in clean], atol=1e-3)
 
 
 def test_a_restarted_daemon_without_a_kept_calibration_never_says_ok(walk):
