@@ -62,7 +62,8 @@ class Attention(nn.Module):
         """(b, n, D) -> q, k, v, each (b, heads, n, D/heads)."""
         b, n, d = x.shape  # (sequences, length, D)
         qkv = self.qkv(x).view(b, n, 3, self.n_heads, d // self.n_heads).permute(2, 0, 3, 1, 4)
-        return qkv[0], qkv[1], qkv[2]
+        q, k, v = qkv.unbind(0)  # not qkv[i]: each index's gradient would be a zero-filled copy of all three
+        return q, k, v
 
     def attend_last(self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """The last position's query (b, heads, 1, D/heads) over every key and value (b, heads, n,
