@@ -204,6 +204,9 @@ class Daemon:
             log.warning(json.dumps({"event": "rejected", "device": name, "reason": reason, "detail": detail[:200]}))
 
     def _work(self) -> None:
+        # OpenMP's thread count is per thread: the setting made in __init__ does not reach this one,
+        # whose torch calls (the thigh estimator) would otherwise start a team that spins on a core.
+        torch.set_num_threads(1)
         while not self._inbox.closed:
             pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
             for item in self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS):
