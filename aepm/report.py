@@ -71,7 +71,7 @@ def markdown_table(report: dict) -> str:
         lines += [
             "",
             "The paper's code scores the knee's three Euler angles, two of them forced to zero, averaged per "
-            "frame: we believe its figures compare with our euler3 RMSE (README, \"The AEPM model\").",
+            'frame: we believe its figures compare with our euler3 RMSE (README, "The AEPM model").',
         ]
     return "\n".join(lines) + "\n"
 
