@@ -74,18 +74,20 @@ class Attention(nn.Module):
 
     def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
         """(b, n, D) -> (b, n, D), or (b, 1, D) for the last position's query alone."""
-        b, n, d = x.shape  # (sequences, length, D)
         q, k, v = self.queries_keys_values(x)  # (b, heads, n, D/heads)
-        if last_only:
-            return self.attend_last(q[:, :, -1:], k, v)
+        return self.attend_last(q[:, :, -1:], k, v) if last_only else self.attend(q, k, v)
+
+    def attend(self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """Every position's query over the keys and values, each (b, heads, n, D/heads) -> (b, n, D)."""
+        b, heads, n, head_dim = q.shape
         if self.fused:
             out = F.scaled_dot_product_attention(q, k, v, is_causal=self.causal)
         else:
-            scores = q @ k.transpose(-2, -1) * (d // self.n_heads) ** -0.5  # (b, heads, n, n)
+            scores = q @ k.transpose(-2, -1) * head_dim**-0.5  # (b, heads, n, n)
             if self.causal:
                 scores = scores.masked_fill(torch.ones(n, n, dtype=torch.bool).triu(1), float("-inf"))
             out = scores.softmax(dim=-1) @ v
-        return self.proj(out.transpose(1, 2).reshape(b, n, d))
+        return self.proj(out.transpose(1, 2).reshape(b, n, heads * head_dim))
 
 
 class Block(nn.Module):
@@ -117,10 +119,12 @@ class Block(nn.Module):
         x = x[:, -1:] + self.attn(self.norm1(x), last_only=True)
         return x + self.mlp(self.norm2(x))
 
-    def keys_values(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(b, n, D) -> the attention's keys and values, each (b, heads, n, D/heads) (inference)."""
-        _, k, v = self.attn.queries_keys_values(self.norm1(x))
-        return k, v
+    def forward_keeping_keys_values(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(b, n, D) -> the block's output (b, n, D) and its attention's keys and values, each
+        (b, heads, n, D/heads), computed once (inference: no stochastic depth)."""
+        q, k, v = self.attn.queries_keys_values(self.norm1(x))
+        x = x + self.attn.attend(q, k, v)
+        return x + self.mlp(self.norm2(x)), k, v
 
     def forward_next(self, x: torch.Tensor, keys: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
         """(b, 1, D) a position after those whose keys and values (b, heads, n, D/heads) are given
@@ -218,11 +222,12 @@ class AEPM(nn.Module):
             h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F-1, D)
             if layer == 0:
                 h = h + self.temporal_pos[:, :f]
-            cache += temporal.keys_values(h)
-            if layer == self.config.depth - 1:
-                break  # the last layer's outputs serve the last frame only
-            h = self.temporal_norm(temporal(h))
-            h = h.reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·(F-1), T, D)
+            if layer == self.config.depth - 1:  # its outputs serve the last frame only
+                cache += temporal.attn.queries_keys_values(temporal.norm1(h))[1:]
+                break
+            h, k, v = temporal.forward_keeping_keys_values(h)
+            cache += [k, v]
+            h = self.temporal_norm(h).reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·(F-1), T, D)
         return cache
 
     def encode_next_frame(self, x: torch.Tensor, cache: list[torch.Tensor]) -> torch.Tensor:
