@@ -38,9 +38,10 @@ def replayed(data_root):
     """One replay of a CMU walk through a running daemon, as a listener saw it."""
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     model = load_model(default_weights("full"))
-    # A replay as fast as possible in this process may pause for a few tenths of a second (the
-    # GIL): 1 s without a message is a silence; and what waits (it outruns the daemon) is not stale.
-    settings = load_settings(device="e2e", sensors="full", listen=[endpoint], input_timeout_s=1.0,
+    # A replay as fast as possible in this process may pause (the GIL; a loaded CI machine once
+    # paused it for over 1 s): 3 s without a message is a silence; and what waits (it outruns the
+    # daemon) is not stale.
+    settings = load_settings(device="e2e", sensors="full", listen=[endpoint], input_timeout_s=3.0,
                              max_queue_age_s=60.0)  # fmt: skip
     daemon = Daemon(settings, model)
     listener_session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
@@ -61,7 +62,7 @@ def replayed(data_root):
 
     while time.monotonic() < deadline and handled() < n_imu:
         time.sleep(0.2)
-    time.sleep(1.5)  # and the daemon tells the silence after it
+    time.sleep(3.5)  # and the daemon tells the silence after it
     status = daemon.status()
     replies = list(replay_session.get("kneestream/e2e/calibrate"))
     calibrate_reply = replies[0].ok.payload.to_bytes().decode() if replies and replies[0].ok else ""
