@@ -45,18 +45,42 @@ class Scores:
         return asdict(self)
 
 
-@torch.no_grad()
-def estimate_track(model: AEPM, track: TokenTrack, preset: str, batch_size: int = 1024) -> TrackEstimate:
+def _windows_last_frames(model: AEPM, tokens: torch.Tensor, batch_size: int) -> torch.Tensor:
+    """(F, T, C) raw tokens -> (F', N, C) raw knee-token samples of every window's last frame."""
     n_frames, knee = model.config.n_frames, model.config.knee_index
-    tokens = torch.from_numpy(track.tokens)
     starts = torch.arange(len(tokens) - n_frames + 1)
     knees = []
     for i in range(0, len(starts), batch_size):
         windows = tokens[starts[i : i + batch_size, None] + torch.arange(n_frames)]  # (B, F, T, C)
         x = model.normalise(windows)
         last = model.last_frame_estimates(x)[:, :, 0] if model.config.causal else model.estimates(x)[:, :, -1]
-        knees.append(model.denormalise(last)[:, :, knee].numpy())  # (B, N, C)
-    knee_samples = np.concatenate(knees).transpose(1, 0, 2)  # (N, F', C)
+        knees.append(model.denormalise(last)[:, :, knee])  # (B, N, C)
+    return torch.cat(knees)
+
+
+def _along_sequence(model: AEPM, tokens: torch.Tensor, chunk_frames: int = 128, batch_size: int = 32) -> torch.Tensor:
+    """As ``_windows_last_frames`` for a span model, whose frames are each computed once: the track
+    in chunks of ``chunk_frames`` frames, each after the window's first frames before it as context."""
+    context = model.config.n_frames - 1
+    firsts = torch.arange(context, len(tokens), chunk_frames)  # the first frame each chunk scores
+    frames = (firsts[:, None] - context + torch.arange(context + chunk_frames)).clamp(max=len(tokens) - 1)
+    knees = []
+    for i in range(0, len(firsts), batch_size):
+        # (B, context + chunk, T, C); the last chunk's end repeats the last frame, and causal
+        # attention keeps those repeats out of the frames before them
+        samples = model.estimates(model.normalise(tokens[frames[i : i + batch_size]]))[:, :, context:]
+        knee = model.denormalise(samples)[..., model.config.knee_index, :]  # (B, N, chunk, C)
+        knees.append(knee.permute(0, 2, 1, 3).reshape(-1, *knee.shape[1:2], knee.shape[-1]))  # (B·chunk, N, C)
+    return torch.cat(knees)[: len(tokens) - context]
+
+
+@torch.no_grad()
+def estimate_track(model: AEPM, track: TokenTrack, preset: str, batch_size: int = 1024) -> TrackEstimate:
+    n_frames, knee = model.config.n_frames, model.config.knee_index
+    tokens = torch.from_numpy(track.tokens)  # (F, T, C)
+    along = bool(model.config.temporal_span)  # a frame sees no further back than its window
+    knees = _along_sequence(model, tokens) if along else _windows_last_frames(model, tokens, batch_size)
+    knee_samples = knees.numpy().transpose(1, 0, 2)  # (N, F', C)
     truth_tokens = track.tokens[n_frames - 1 :, knee]
     samples = flexion_from_knee_token(knee_samples, preset)
     mean_token = knee_samples.mean(axis=0)

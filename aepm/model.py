@@ -32,8 +32,26 @@ class AEPMConfig:
     # The paper attends over the whole window; causal temporal attention makes every frame's
     # output an estimate from past frames only, so each frame of a window trains the protocol.
     causal: bool = False
+    # 0: the paper's temporal attention over the window, with a learnable embedding per window
+    # position. k: each temporal block attends to the k latest frames only (causal), with a
+    # learnable bias per head and frame offset instead of absolute positions, so that a frame's
+    # features no longer depend on where a window starts: one pass over a sequence gives every
+    # window's last frame, and a stream computes each frame once. depth·(k-1)+1 = n_frames keeps
+    # the last frame's receptive field exactly one window.
+    temporal_span: int = 0
     # False computes attention step by step as the paper's code does (for benchmarks only).
     fused_attention: bool = True
+
+    def __post_init__(self) -> None:
+        if self.temporal_span and not self.causal:
+            raise ValueError("a temporal span needs causal temporal attention")
+        if self.depth * (self.temporal_span - 1) + 1 > self.n_frames:
+            raise ValueError(f"a span of {self.temporal_span} frames over {self.depth} layers sees past the window")
+
+    @property
+    def receptive_frames(self) -> int:
+        """How many frames, the newest included, one frame's estimate depends on."""
+        return self.depth * (self.temporal_span - 1) + 1 if self.temporal_span else self.n_frames
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -50,13 +68,23 @@ class Mlp(nn.Module):
 
 
 class Attention(nn.Module):
-    def __init__(self, dim: int, n_heads: int, causal: bool = False, fused: bool = True) -> None:
+    def __init__(self, dim: int, n_heads: int, causal: bool = False, fused: bool = True, span: int = 0) -> None:
         super().__init__()
         self.n_heads = n_heads
         self.causal = causal
         self.fused = fused
+        self.span = span
         self.qkv = nn.Linear(dim, 3 * dim)
         self.proj = nn.Linear(dim, dim)
+        # With a span: the score bias per head of the key 0, 1, ... span-1 positions back.
+        self.position_bias = nn.Parameter(torch.zeros(n_heads, span)) if span else None
+
+    def span_mask(self, n_queries: int, n_keys: int) -> torch.Tensor:
+        """(heads, n_queries, n_keys) additive score mask of a span, the queries being the last
+        ``n_queries`` of the ``n_keys`` positions: the offset's bias inside the span, -inf outside."""
+        offsets = torch.arange(n_keys - n_queries, n_keys)[:, None] - torch.arange(n_keys)[None, :]
+        inside = (offsets >= 0) & (offsets < self.span)
+        return self.position_bias[:, offsets.clamp(0, self.span - 1)].masked_fill(~inside, float("-inf"))
 
     def queries_keys_values(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(b, n, D) -> q, k, v, each (b, heads, n, D/heads)."""
@@ -70,6 +98,8 @@ class Attention(nn.Module):
         D/heads) -> (b, 1, D); the last position sees every other, causal or not."""
         b, _, _, head_dim = q.shape
         scores = q @ k.transpose(-2, -1) * head_dim**-0.5  # (b, heads, 1, n)
+        if self.span:
+            scores = scores + self.span_mask(1, k.shape[2])
         return self.proj((scores.softmax(dim=-1) @ v).reshape(b, 1, -1))  # one query: no transpose needed
 
     def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
@@ -80,11 +110,14 @@ class Attention(nn.Module):
     def attend(self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """Every position's query over the keys and values, each (b, heads, n, D/heads) -> (b, n, D)."""
         b, heads, n, head_dim = q.shape
+        mask = self.span_mask(n, n) if self.span else None  # (heads, n, n)
         if self.fused:
-            out = F.scaled_dot_product_attention(q, k, v, is_causal=self.causal)
+            out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, is_causal=self.causal and mask is None)
         else:
             scores = q @ k.transpose(-2, -1) * head_dim**-0.5  # (b, heads, n, n)
-            if self.causal:
+            if mask is not None:
+                scores = scores + mask
+            elif self.causal:
                 scores = scores.masked_fill(torch.ones(n, n, dtype=torch.bool).triu(1), float("-inf"))
             out = scores.softmax(dim=-1) @ v
         return self.proj(out.transpose(1, 2).reshape(b, n, heads * head_dim))
@@ -94,11 +127,18 @@ class Block(nn.Module):
     """Pre-norm transformer block: attention then MLP, each residual with stochastic depth."""
 
     def __init__(
-        self, dim: int, n_heads: int, mlp_ratio: float, drop_path: float, causal: bool = False, fused: bool = True
+        self,
+        dim: int,
+        n_heads: int,
+        mlp_ratio: float,
+        drop_path: float,
+        causal: bool = False,
+        fused: bool = True,
+        span: int = 0,
     ) -> None:
         super().__init__()
         self.norm1 = nn.LayerNorm(dim, eps=1e-6)
-        self.attn = Attention(dim, n_heads, causal, fused)
+        self.attn = Attention(dim, n_heads, causal, fused, span)
         self.norm2 = nn.LayerNorm(dim, eps=1e-6)
         self.mlp = Mlp(dim, int(dim * mlp_ratio))
         self.drop_path = drop_path
@@ -154,11 +194,12 @@ class AEPM(nn.Module):
         self.register_buffer("input_std", torch.ones(config.n_tokens, config.in_channels))
         self.embed = nn.Linear(config.in_channels, d)
         self.spatial_pos = nn.Parameter(torch.zeros(1, config.n_tokens, d))
-        self.temporal_pos = nn.Parameter(torch.zeros(1, config.n_frames, d))
+        # A span model's temporal positions are relative: its blocks' biases.
+        self.temporal_pos = None if config.temporal_span else nn.Parameter(torch.zeros(1, config.n_frames, d))
         rates = torch.linspace(0, config.drop_path, config.depth).tolist()
-        heads, ratio, fused = config.n_heads, config.mlp_ratio, config.fused_attention
+        heads, ratio, fused, span = config.n_heads, config.mlp_ratio, config.fused_attention, config.temporal_span
         self.spatial_blocks = nn.ModuleList(Block(d, heads, ratio, r, False, fused) for r in rates)
-        self.temporal_blocks = nn.ModuleList(Block(d, heads, ratio, r, config.causal, fused) for r in rates)
+        self.temporal_blocks = nn.ModuleList(Block(d, heads, ratio, r, config.causal, fused, span) for r in rates)
         self.spatial_norm = nn.LayerNorm(d, eps=1e-6)
         self.temporal_norm = nn.LayerNorm(d, eps=1e-6)
         c = config.in_channels
@@ -185,7 +226,7 @@ class AEPM(nn.Module):
                 spatial_hook(layer, h)
             h = self.spatial_norm(spatial(h))
             h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F, D)
-            if layer == 0:
+            if layer == 0 and self.temporal_pos is not None:
                 h = h + self.temporal_pos
             h = self.temporal_norm(temporal(h))
             h = h.reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·F, T, D)
@@ -199,7 +240,7 @@ class AEPM(nn.Module):
         for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
             h = self.spatial_norm(spatial(h))
             h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F, D)
-            if layer == 0:
+            if layer == 0 and self.temporal_pos is not None:
                 h = h + self.temporal_pos
             if layer == self.config.depth - 1:
                 break
@@ -220,7 +261,7 @@ class AEPM(nn.Module):
         for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
             h = self.spatial_norm(spatial(h))
             h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F-1, D)
-            if layer == 0:
+            if layer == 0 and self.temporal_pos is not None:
                 h = h + self.temporal_pos[:, :f]
             if layer == self.config.depth - 1:  # its outputs serve the last frame only
                 cache += temporal.attn.queries_keys_values(temporal.norm1(h))[1:]
@@ -237,7 +278,7 @@ class AEPM(nn.Module):
         h = self.embed(x) + self.spatial_pos  # (B, T, D): one frame
         for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
             h = self.spatial_norm(spatial(h)).reshape(b * t, 1, -1)  # (B·T, 1, D)
-            if layer == 0:
+            if layer == 0 and self.temporal_pos is not None:
                 h = h + self.temporal_pos[:, cache[0].shape[2] : cache[0].shape[2] + 1]
             h = self.temporal_norm(temporal.forward_next(h, cache[2 * layer], cache[2 * layer + 1]))
             h = h.reshape(b, t, -1)  # (B, T, D)

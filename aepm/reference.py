@@ -38,6 +38,12 @@ def _attention(x: torch.Tensor, block: Block) -> torch.Tensor:
         scores = q[:, part] @ k[:, part].T / math.sqrt(head_dim)  # (L, L)
         if block.attn.causal:  # a frame sees itself and the frames before it
             scores = scores.masked_fill(torch.ones(length, length).triu(1).bool(), float("-inf"))
+        span = block.attn.span
+        for query in range(length if span else 0):  # only the span's latest frames, biased by how far back
+            for key in range(length):
+                back = query - key
+                inside = 0 <= back < span
+                scores[query, key] = scores[query, key] + block.attn.position_bias[head, back] if inside else -math.inf
         weights = torch.softmax(scores, dim=-1)
         outputs.append(weights @ v[:, part])
     return _linear(torch.cat(outputs, dim=-1), block.attn.proj)
@@ -63,13 +69,14 @@ def _decode(x: torch.Tensor, decoder: torch.nn.Sequential) -> torch.Tensor:
 @torch.no_grad()
 def reference_forward(model: AEPM, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One normalised, masked window (F, T, C) -> mean (F, T, C), log-variance (F, T, 1),
-    raw samples (N, F, T, C), as :meth:`AEPM.forward` gives for a batch of one."""
+    raw samples (N, F, T, C), as :meth:`AEPM.forward` gives for a batch of one (a span model's
+    "window" may be a sequence of any length)."""
     n_frames, n_tokens, _ = window.shape
     h = _linear(window, model.embed) + model.spatial_pos[0]  # (F, T, D)
     for layer in range(model.config.depth):
         spatial, temporal = model.spatial_blocks[layer], model.temporal_blocks[layer]
         h = torch.stack([_layer_norm(_block(h[f], spatial), model.spatial_norm) for f in range(n_frames)])
-        if layer == 0:
+        if layer == 0 and model.temporal_pos is not None:
             h = h + model.temporal_pos[0][:, None]
         h = torch.stack([_layer_norm(_block(h[:, t], temporal), model.temporal_norm) for t in range(n_tokens)], dim=1)
     mean = _decode(h, model.mean_decoder)

@@ -68,11 +68,16 @@ class TrainSettings:
     # of the weights (decay per step; 0: none) is what is validated, kept and shipped.
     ema_decay: float = 0.0
     datasets: tuple[str, ...] = field(default_factory=tuple)  # default: PRESET_DATASETS
+    temporal_span: int = 0  # AEPMConfig.temporal_span: 0 is the paper's window attention
+    # 0: train on windows. L (a span model only): on sequences of L frames, every frame from the
+    # 25th on the last frame of its own window, so one pass trains L - 24 windows of the protocol;
+    # ``batch_size`` then counts sequences and ``windows_per_epoch`` those windows.
+    sequence_frames: int = 0
 
     def model_config(self) -> AEPMConfig:
         return AEPMConfig(
             n_tokens=n_tokens(self.preset), knee_index=knee_index(self.preset), n_heads=self.n_heads,
-            causal=self.causal, drop_path=self.drop_path,
+            causal=self.causal, drop_path=self.drop_path, temporal_span=self.temporal_span,
         )  # fmt: skip
 
 
@@ -85,29 +90,41 @@ def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
 
 
 def loss_weights(config: AEPMConfig, settings: TrainSettings) -> torch.Tensor:
-    """(F, T, 1) weights summing to one: knee token and last frame emphasised."""
+    """(F, T, 1) weights summing to one, the knee token emphasised: for a window, its last frame
+    too; for a sequence, its windows' last frames alone, equally."""
     token = torch.ones(config.n_tokens)
     token[config.knee_index] = settings.knee_weight
-    frame = torch.ones(config.n_frames)
-    frame[-1] = settings.last_frame_weight
+    if settings.sequence_frames:
+        frame = (torch.arange(settings.sequence_frames) >= config.n_frames - 1).float()
+    else:
+        frame = torch.ones(config.n_frames)
+        frame[-1] = settings.last_frame_weight
     weights = frame[:, None, None] * token[None, :, None]
     return weights / weights.sum() / config.in_channels
 
 
 def window_loss(
-    model: AEPM, windows: torch.Tensor, weights: torch.Tensor, best_of_n: bool, inputs: torch.Tensor | None = None
+    model: AEPM,
+    windows: torch.Tensor,
+    weights: torch.Tensor,
+    best_of_n: bool,
+    inputs: torch.Tensor | None = None,
+    per_frame: bool = False,
 ) -> torch.Tensor:
     """Stage one or two loss of a batch of raw windows (B, F, T, C), read from ``inputs`` (the
-    windows perturbed) where given."""
+    windows perturbed) where given. ``per_frame``: each frame is a window's last (a span model's
+    sequence), and best-of-N picks the best sample per frame, not per window."""
     target = model.normalise(windows.clone())
     target[..., model.config.knee_index, :] = (
         windows[..., model.config.knee_index, :] - model.input_mean[model.config.knee_index]
     ) / model.input_std[model.config.knee_index]
     estimates = model.estimates(model.normalise(windows if inputs is None else inputs))  # (B, N, F, T, C)
-    errors = ((estimates - target[:, None]) ** 2 * weights).sum(dim=(2, 3, 4))  # (B, N)
+    errors = ((estimates - target[:, None]) ** 2 * weights).sum(dim=(3, 4))  # (B, N, F)
+    if not per_frame:
+        errors = errors.sum(dim=2, keepdim=True)  # (B, N, 1): the window is one estimate
     if best_of_n:
-        return errors.min(dim=1).values.mean()
-    return errors.mean()
+        return errors.min(dim=1).values.sum(dim=1).mean()
+    return errors.sum(dim=2).mean()
 
 
 @torch.no_grad()
@@ -163,7 +180,10 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     train_tracks = load_tracks(settings, "train")
     validation_tracks = load_tracks(settings, "validation")
     config = settings.model_config()
-    sampler = WindowSampler(train_tracks, config.n_frames)
+    if settings.sequence_frames and (not config.temporal_span or settings.sequence_frames < config.n_frames):
+        raise ValueError("training on sequences needs a span model and sequences at least a window long")
+    windows_per_sample = settings.sequence_frames - config.n_frames + 1 if settings.sequence_frames else 1
+    sampler = WindowSampler(train_tracks, settings.sequence_frames or config.n_frames)
     validation = WindowSampler(validation_tracks, config.n_frames)
     validation_starts = validation.epoch(settings.seed + 10_000, settings.validation_windows, len(validation))[0]
 
@@ -205,8 +225,10 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             break
         best_of_n = epoch >= settings.stage_two_epoch
         lr = settings.lr * 0.5 * (1 + math.cos(math.pi * epoch / settings.max_epochs))
-        batches = sampler.epoch(settings.seed * 1_000_003 + epoch, settings.windows_per_epoch, settings.batch_size)
-        progress = _Progress(sum(len(b) for b in batches), f"epoch {epoch} stage {2 if best_of_n else 1}")
+        n_samples = -(-settings.windows_per_epoch // windows_per_sample)  # windows or sequences
+        batches = sampler.epoch(settings.seed * 1_000_003 + epoch, n_samples, settings.batch_size)
+        stage_label = f"epoch {epoch} stage {2 if best_of_n else 1}"
+        progress = _Progress(sum(len(b) for b in batches) * windows_per_sample, stage_label)
         epoch_start, done, losses = time.perf_counter(), 0, []
         augmentation_rng = np.random.default_rng(settings.seed * 1_000_003 + epoch + 500_000)
         model.train()
@@ -222,7 +244,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
                 torch.from_numpy(perturbation.apply(windows, config.knee_index, augmentation_rng))
                 if settings.perturb_inputs else None
             )  # fmt: skip
-            loss = window_loss(model, torch.from_numpy(windows), weights, best_of_n, inputs)
+            loss = window_loss(model, torch.from_numpy(windows), weights, best_of_n, inputs, windows_per_sample > 1)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if settings.grad_clip:
@@ -231,7 +253,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             if averaged is not None:
                 averaged.update_parameters(model)
             losses.append(loss.item())
-            done += len(starts)
+            done += len(starts) * windows_per_sample
             progress.update(done, float(np.mean(losses[-50:])))
         train_s = time.perf_counter() - epoch_start
         kept = model if averaged is None else averaged.module  # the weights validated and shipped

@@ -74,6 +74,7 @@ def _train(args: argparse.Namespace) -> int:
         stage_two_epoch=args.stage_two_epoch, patience=args.patience, threads=args.threads,
         max_minutes=args.max_minutes, perturb_inputs=args.sensors != "paper" if args.perturb is None else args.perturb,
         mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration, ema_decay=args.ema,
+        temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -204,6 +205,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=_TRAIN_DEFAULTS.ema_decay,
         help="decay per step of the weights' moving average that is validated and kept (0: none)",
     )
+    fit.add_argument(
+        "--temporal-span", type=int, default=_TRAIN_DEFAULTS.temporal_span,
+        help="frames each temporal layer attends to, with relative positions (0: the paper's whole window)",
+    )  # fmt: skip
+    fit.add_argument(
+        "--sequence-frames", type=int, default=_TRAIN_DEFAULTS.sequence_frames,
+        help="train a span model on sequences this long, every frame past the first window a window's "
+        "last (--batch-size then counts sequences); 0: on windows",
+    )  # fmt: skip
     fit.add_argument(
         "--perturb", action=argparse.BooleanOptionalAction, default=None,
         help="IMU-like input errors (default: on for the sensor presets, off for paper)",

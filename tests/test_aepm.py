@@ -1,5 +1,6 @@
 """AEPM: the fast model against the plain reference, the losses, exact resume, evaluation."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -11,20 +12,20 @@ from aepm.evaluate import estimate_track, score
 from aepm.model import AEPM, AEPMConfig, reparameterise
 from aepm.reference import reference_forward
 from aepm.serving import WindowEstimator
-from aepm.train import TrainSettings, train
+from aepm.train import TrainSettings, loss_weights, train, window_loss
 from aepm.weights import load_model
 from aepm.windows import TokenTrack
 
 
-@pytest.mark.parametrize("causal", [False, True])
+@pytest.mark.parametrize(("causal", "span", "n_frames"), [(False, 0, 25), (True, 0, 25), (True, 7, 25), (True, 7, 40)])
 @pytest.mark.parametrize("n_heads", [8, 2])
-def test_fast_model_equals_reference(causal, n_heads):
+def test_fast_model_equals_reference(causal, span, n_frames, n_heads):
     torch.manual_seed(1)
-    model = AEPM(AEPMConfig(n_heads=n_heads, causal=causal)).eval()
+    model = AEPM(AEPMConfig(n_heads=n_heads, causal=causal, temporal_span=span)).eval()
     with torch.no_grad():
         for parameter in model.parameters():
             parameter.normal_(0.0, 0.3)
-    windows = torch.randn(3, 25, 16, 3)
+    windows = torch.randn(3, n_frames, 16, 3)  # a span model reads a sequence of any length
     mean, logvar, samples = model(windows)
     for i in range(3):
         ref_mean, ref_logvar, ref_samples = reference_forward(model, windows[i])
@@ -33,20 +34,21 @@ def test_fast_model_equals_reference(causal, n_heads):
         torch.testing.assert_close(samples[i], ref_samples, atol=1e-5, rtol=0)
 
 
-def _random_causal_model(seed: int, fused: bool) -> AEPM:
+def _random_causal_model(seed: int, fused: bool, span: int = 0) -> AEPM:
     """Weights far from their initial values, so that no part of the network is close to neutral."""
     torch.manual_seed(seed)
-    model = AEPM(AEPMConfig(causal=True, n_heads=2, fused_attention=fused)).eval()
+    model = AEPM(AEPMConfig(causal=True, n_heads=2, fused_attention=fused, temporal_span=span)).eval()
     with torch.no_grad():
         for parameter in model.parameters():
             parameter.normal_(0.0, 0.3)
     return model
 
 
+@pytest.mark.parametrize("span", [0, 7])
 @pytest.mark.parametrize("fused", [True, False])
-def test_last_frame_path_equals_the_whole_window(fused):
+def test_last_frame_path_equals_the_whole_window(fused, span):
     """The streaming path computes the last frame alone; it must give the same samples."""
-    model = _random_causal_model(3, fused)
+    model = _random_causal_model(3, fused, span)
     with torch.no_grad():
         windows = torch.randn(4, 25, 16, 3)
         whole = model.estimates(windows)[:, :, -1:]
@@ -55,11 +57,12 @@ def test_last_frame_path_equals_the_whole_window(fused):
         AEPM(AEPMConfig(causal=False)).last_frame_estimates(windows)
 
 
+@pytest.mark.parametrize("span", [0, 7])
 @pytest.mark.parametrize("fused", [True, False])
-def test_a_prefix_then_its_last_frame_equal_the_whole_window(fused):
+def test_a_prefix_then_its_last_frame_equal_the_whole_window(fused, span):
     """A stream computes a window's first frames before its last one comes, then finishes it from
     that frame alone: the same samples as the whole window's."""
-    model = _random_causal_model(5, fused)
+    model = _random_causal_model(5, fused, span)
     with torch.no_grad():
         windows = torch.randn(3, 25, 16, 3)
         cache = model.encode_prefix(windows[:, :-1])
@@ -68,6 +71,37 @@ def test_a_prefix_then_its_last_frame_equal_the_whole_window(fused):
         torch.testing.assert_close(split, model.last_frame_estimates(windows), atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="causal"):
         AEPM(AEPMConfig(causal=False)).next_frame_estimates(windows[:, -1], cache)
+
+
+def test_a_span_model_gives_every_window_of_a_sequence_in_one_pass():
+    """Depth·(span-1)+1 = 25: each frame of a sequence is estimated from its own 25-frame window,
+    exactly as that window alone gives its last frame, and from nothing earlier."""
+    model = _random_causal_model(6, True, 7)
+    assert model.config.receptive_frames == 25
+    with torch.no_grad():
+        sequence = torch.randn(1, 60, 16, 3)
+        along = model.estimates(sequence)  # (1, N, 60, T, C)
+        windows = sequence[0].unfold(0, 25, 1).permute(0, 3, 1, 2)  # (36, 25, T, C): frames 24..59 last
+        alone = model.last_frame_estimates(windows)[:, :, 0]  # (36, N, T, C)
+        torch.testing.assert_close(along[0, :, 24:].transpose(0, 1), alone, atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="sees past the window"):
+        AEPMConfig(causal=True, temporal_span=8)
+    with pytest.raises(ValueError, match="causal"):
+        AEPMConfig(causal=False, temporal_span=7)
+
+
+@pytest.mark.parametrize("best_of_n", [False, True])
+def test_a_sequence_trains_as_its_windows_last_frames(best_of_n):
+    """The loss of a 30-frame sequence is the mean loss of its 6 windows' last frames."""
+    settings = TrainSettings(temporal_span=7, sequence_frames=30)
+    model = _random_causal_model(8, True, 7)
+    sequence = torch.randn(1, 30, 16, 3)
+    along = window_loss(model, sequence, loss_weights(model.config, settings), best_of_n, per_frame=True)
+    last_frame_only = torch.zeros(25, 16, 1)
+    last_frame_only[-1] = loss_weights(model.config, settings)[-1] * 6  # one window's weights sum to one
+    windows = sequence[0].unfold(0, 25, 1).permute(0, 3, 1, 2)  # (6, 25, T, C)
+    alone = window_loss(model, windows, last_frame_only, best_of_n)
+    torch.testing.assert_close(along, alone, atol=1e-6, rtol=1e-5)
 
 
 def test_causal_estimates_ignore_later_frames():
@@ -110,13 +144,16 @@ def _synthetic_h36m(root: Path) -> None:
             (folder / f"walking_{take}.txt").write_text("\n".join(rows) + "\n")
 
 
-@pytest.mark.parametrize("ema_decay", [0.0, 0.9])
-def test_training_resumes_exactly_and_learns(tmp_path, ema_decay):
+@pytest.mark.parametrize(
+    ("ema_decay", "sequences"),
+    [(0.0, {}), (0.9, {}), (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4})],
+)
+def test_training_resumes_exactly_and_learns(tmp_path, ema_decay, sequences):
     _synthetic_h36m(tmp_path / "data")
     common = dict(
         data_root=str(tmp_path / "data"), windows_per_epoch=256, batch_size=64, max_epochs=3,
         stage_two_epoch=2, validation_windows=64, threads=1, ema_decay=ema_decay,
-    )  # fmt: skip
+    ) | sequences  # fmt: skip
     straight = train(TrainSettings(run_dir=str(tmp_path / "straight"), **common))
     interrupted = TrainSettings(run_dir=str(tmp_path / "resumed"), **common)
     train(interrupted, epochs_this_session=1)
@@ -126,10 +163,11 @@ def test_training_resumes_exactly_and_learns(tmp_path, ema_decay):
     b = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)["model"]
     for name in a:
         torch.testing.assert_close(a[name], b[name], atol=0, rtol=0)
-    log = (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()
-    assert len(log) == 3
+    log = [json.loads(line) for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
+    assert len(log) == 3 and log[1]["train_loss"] < log[0]["train_loss"]  # stage one learns
     model = load_model(tmp_path / "straight" / "best.pt")
     assert model.config.knee_index == 2 and model.config.causal
+    assert model.config.temporal_span == sequences.get("temporal_span", 0)
     saved = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
     assert ("averaged" in saved) == bool(ema_decay)
     if ema_decay:  # the moving average resumes exactly too, and it is what is validated and kept
@@ -140,6 +178,19 @@ def test_training_resumes_exactly_and_learns(tmp_path, ema_decay):
         kept = torch.load(tmp_path / "resumed" / "best.pt", weights_only=True)["model"]
         torch.testing.assert_close(kept["embed.weight"], saved["averaged"]["module.embed.weight"], atol=0, rtol=0)
         assert not torch.equal(kept["embed.weight"], saved["model"]["embed.weight"])
+
+
+def test_a_span_model_is_evaluated_along_the_track_as_window_by_window():
+    model = _random_causal_model(9, True, 7)
+    tokens = torch.randn(300, 16, 3) * 0.3  # 276 windows: the last chunk of frames is short
+    track = TokenTrack("random", "walking", tokens.numpy(), np.zeros(300))
+    along = estimate_track(model, track, "paper")
+    with torch.no_grad():
+        windows = tokens.unfold(0, 25, 1).permute(0, 3, 1, 2)  # (276, 25, T, C)
+        knee = model.denormalise(model.last_frame_estimates(model.normalise(windows)))[:, :, 0, 2]  # (276, N, C)
+    mean_deg = -np.degrees(knee.mean(dim=1)[:, 0].numpy())  # the paper preset's flexion
+    assert along.mean_deg.shape == (276,)
+    np.testing.assert_allclose(along.mean_deg, mean_deg, atol=1e-3)
 
 
 def test_evaluation_scores_a_perfect_and_a_wrong_estimate():
