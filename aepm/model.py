@@ -166,12 +166,16 @@ class Block(nn.Module):
         x = x + self.attn.attend(q, k, v)
         return x + self.mlp(self.norm2(x)), k, v
 
-    def forward_next(self, x: torch.Tensor, keys: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    def forward_next(
+        self, x: torch.Tensor, keys: torch.Tensor, values: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(b, 1, D) a position after those whose keys and values (b, heads, n, D/heads) are given
-        -> (b, 1, D), as ``forward_last`` on the whole sequence (inference)."""
+        -> (b, 1, D), as ``forward_last`` on the whole sequence, and the keys and values with this
+        position's appended, (b, heads, n+1, D/heads) (inference)."""
         q, k, v = self.attn.queries_keys_values(self.norm1(x))
-        x = x + self.attn.attend_last(q, torch.cat([keys, k], dim=2), torch.cat([values, v], dim=2))
-        return x + self.mlp(self.norm2(x))
+        keys, values = torch.cat([keys, k], dim=2), torch.cat([values, v], dim=2)
+        x = x + self.attn.attend_last(q, keys, values)
+        return x + self.mlp(self.norm2(x)), keys, values
 
 
 def _decoder(dim_in: int, widths: tuple[int, ...], dim_out: int) -> nn.Sequential:
@@ -271,18 +275,21 @@ class AEPM(nn.Module):
             h = self.temporal_norm(h).reshape(b, t, f, -1).transpose(1, 2).reshape(b * f, t, -1)  # (B·(F-1), T, D)
         return cache
 
-    def encode_next_frame(self, x: torch.Tensor, cache: list[torch.Tensor]) -> torch.Tensor:
+    def encode_next_frame(self, x: torch.Tensor, cache: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """(B, T, C) normalised tokens of a window's last frame and ``encode_prefix``'s cache of the
-        frames before -> (B, 1, T, D), as ``encode_last_frame`` of the whole window."""
+        frames before -> (B, 1, T, D), as ``encode_last_frame`` of the whole window, and the cache
+        with this frame's keys and values appended."""
         b, t, _ = x.shape
         h = self.embed(x) + self.spatial_pos  # (B, T, D): one frame
+        extended = []
         for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
             h = self.spatial_norm(spatial(h)).reshape(b * t, 1, -1)  # (B·T, 1, D)
             if layer == 0 and self.temporal_pos is not None:
                 h = h + self.temporal_pos[:, cache[0].shape[2] : cache[0].shape[2] + 1]
-            h = self.temporal_norm(temporal.forward_next(h, cache[2 * layer], cache[2 * layer + 1]))
-            h = h.reshape(b, t, -1)  # (B, T, D)
-        return h.reshape(b, 1, t, -1)
+            h, keys, values = temporal.forward_next(h, cache[2 * layer], cache[2 * layer + 1])
+            h = self.temporal_norm(h).reshape(b, t, -1)  # (B, T, D)
+            extended += [keys, values]
+        return h.reshape(b, 1, t, -1), extended
 
     def decode(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(B, F, T, D) features -> mean (B, F, T, C), log-variance (B, F, T, 1), raw samples
@@ -316,7 +323,19 @@ class AEPM(nn.Module):
         frames before -> reparameterised samples (B, N, 1, T, C), as ``last_frame_estimates``."""
         if not self.config.causal:
             raise ValueError("estimates from a window's prefix need a causal model")
-        return reparameterise(*self.decode(self.encode_next_frame(x, cache)), per_frame=True)
+        return reparameterise(*self.decode(self.encode_next_frame(x, cache)[0]), per_frame=True)
+
+    def stream_estimates(self, x: torch.Tensor, cache: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """A span model's stream, one frame at a time, each computed once: (B, T, C) normalised,
+        masked tokens of the newest frame and per layer the keys and values of the span-1 frames
+        before it (from the last call, or the end of ``encode_prefix``'s cache of the window before)
+        -> reparameterised samples (B, N, 1, T, C), as ``last_frame_estimates`` of the window that
+        ends at this frame, and the cache for the next frame, each (B·T, heads, span-1, D/heads)."""
+        if not self.config.temporal_span:
+            raise ValueError("a stream one frame at a time needs a span model")
+        features, extended = self.encode_next_frame(x, cache)
+        keep = self.config.temporal_span - 1
+        return reparameterise(*self.decode(features), per_frame=True), [c[:, :, -keep:] for c in extended]
 
 
 def reparameterise(

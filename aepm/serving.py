@@ -55,6 +55,18 @@ class _NextFrameKnee(nn.Module):
         return self.model.denormalise(samples)[:, :, 0, self.model.config.knee_index]
 
 
+class _StreamKnee(nn.Module):
+    def __init__(self, model: AEPM) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, frames: torch.Tensor, *cache: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """A span model's (B, T, C) raw tokens of the streams' newest frames and the cache of their
+        span-1 frames before -> (B, N, C) raw knee-token samples, and the next frame's cache."""
+        samples, following = self.model.stream_estimates(self.model.normalise(frames), list(cache))
+        return self.model.denormalise(samples)[:, :, 0, self.model.config.knee_index], *following
+
+
 def onnx_session(module: nn.Module, examples: tuple[torch.Tensor, ...], inputs: dict[str, str],
                  outputs: dict[str, str]) -> onnxruntime.InferenceSession:  # fmt: skip
     """``module`` exported to ONNX and loaded in ONNX Runtime on one thread. ``inputs`` and
@@ -73,10 +85,11 @@ def onnx_session(module: nn.Module, examples: tuple[torch.Tensor, ...], inputs: 
 
 
 class Prefix:
-    """What :meth:`WindowEstimator.prefixes` computed of one window's first F-1 frames."""
+    """What :meth:`WindowEstimator.prefixes` computed of one window's first F-1 frames (of a span
+    model: of the span-1 latest, all its next frame needs)."""
 
     def __init__(self, cache: list[np.ndarray]) -> None:
-        self.cache = cache  # per layer the keys, then the values, each (T, heads, F-1, D/heads)
+        self.cache = cache  # per layer the keys, then the values, each (T, heads, frames, D/heads)
 
 
 class WindowEstimator:
@@ -85,14 +98,22 @@ class WindowEstimator:
     def __init__(self, model: AEPM) -> None:
         config = model.config
         self.shape = (config.n_frames, config.n_tokens, config.in_channels)
+        # A span model's frames are each computed once: a stream's next frame needs the cache of
+        # the span-1 frames before it, which the frame before returns (``stream_frames``).
+        self.streams = bool(config.temporal_span)
+        self._kept_frames = config.temporal_span - 1 if self.streams else config.n_frames - 1
         window = torch.zeros(2, *self.shape)
         self._window = onnx_session(_LastFrameKnee(model), (window,), {"windows": "windows"}, {"samples": "windows"})
-        cache = _PrefixCache(model.eval())(window[:, :-1])
+        cache = [c[:, :, -self._kept_frames :] for c in _PrefixCache(model.eval())(window[:, :-1])]
         # the cache's first axis is B·T, a sequence per window and token
         self._cache_names = {f"cache{i}": "sequences" for i in range(len(cache))}
         self._prefix = onnx_session(_PrefixCache(model), (window[:, :-1],), {"prefixes": "windows"}, self._cache_names)
-        self._next = onnx_session(_NextFrameKnee(model), (window[:, -1], *cache),
-                                  {"frames": "windows"} | self._cache_names, {"samples": "windows"})  # fmt: skip
+        inputs = {"frames": "windows"} | self._cache_names
+        if self.streams:
+            outputs = {"samples": "windows"} | {f"next_cache{i}": "sequences" for i in range(len(cache))}
+            self._next = onnx_session(_StreamKnee(model), (window[:, -1], *cache), inputs, outputs)
+        else:
+            self._next = onnx_session(_NextFrameKnee(model), (window[:, -1], *cache), inputs, {"samples": "windows"})
 
     def __call__(self, window: np.ndarray) -> np.ndarray:
         """(N, C) knee-token samples (rotation vectors, or the paper preset's exp-map)."""
@@ -111,14 +132,28 @@ class WindowEstimator:
         if prefixes.shape[1:] != shape:
             raise ValueError(f"a window's prefix is {shape} tokens, not {prefixes.shape[1:]}")
         cache = self._prefix.run(None, {"prefixes": np.ascontiguousarray(prefixes, dtype=np.float32)})
-        n_tokens = self.shape[1]  # each (B·T, heads, F-1, D/heads), window-major
-        return [Prefix([c[i * n_tokens : (i + 1) * n_tokens] for c in cache]) for i in range(len(prefixes))]
+        return self._split([c[:, :, -self._kept_frames :] for c in cache], len(prefixes))
+
+    def _split(self, cache: list[np.ndarray], n_windows: int) -> list[Prefix]:
+        n_tokens = self.shape[1]  # each (B·T, heads, frames, D/heads), window-major
+        return [Prefix([c[i * n_tokens : (i + 1) * n_tokens] for c in cache]) for i in range(n_windows)]
 
     def next_frames(self, frames: np.ndarray, prefixes: list[Prefix]) -> np.ndarray:
         """(B, T, C) the windows' last frames and their ``prefixes`` -> (B, N, C) knee-token samples,
         as ``batch`` of the whole windows, at a fraction of its cost."""
+        return self._run_next(frames, prefixes)[0]
+
+    def stream_frames(self, frames: np.ndarray, prefixes: list[Prefix]) -> tuple[np.ndarray, list[Prefix]]:
+        """A span model's ``next_frames``, and for each window the ``Prefix`` of the window one frame
+        on, for its stream's next frame: nothing is computed twice."""
+        if not self.streams:
+            raise ValueError("streaming one frame at a time needs a span model")
+        samples, *following = self._run_next(frames, prefixes)
+        return samples, self._split(following, len(frames))
+
+    def _run_next(self, frames: np.ndarray, prefixes: list[Prefix]) -> list[np.ndarray]:
         if frames.shape[1:] != self.shape[1:] or len(frames) != len(prefixes):
             raise ValueError(f"one frame of {self.shape[1:]} tokens per prefix, not {frames.shape}")
         caches = zip(*(p.cache for p in prefixes), strict=True)
         feed = {name: np.concatenate(layer) for name, layer in zip(self._cache_names, caches, strict=True)}
-        return self._next.run(None, {"frames": np.ascontiguousarray(frames, dtype=np.float32), **feed})[0]
+        return self._next.run(None, {"frames": np.ascontiguousarray(frames, dtype=np.float32), **feed})

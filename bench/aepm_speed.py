@@ -4,9 +4,15 @@ Training throughput (windows/s, batch 128, 2 threads) at the paper's model size:
 4 layers, 10 samples, 25 frames, 16 tokens. "paper" is the paper's configuration run eagerly as
 its code does (8 heads, attention computed step by step, decoders and loss on every frame); "fast"
 is what `kneestream train` runs (fused attention, our head count, causal temporal attention).
+"span" is the same model with a temporal span of 7 frames (``AEPMConfig.temporal_span``: local
+causal attention, relative positions; the last frame still sees exactly the 25-frame window)
+trained as `kneestream train --temporal-span 7 --sequence-frames 64 --batch-size 16` does: 16
+sequences of 64 frames, each frame from the 25th on the last frame of its own window, so a step
+trains 16 x 40 windows of the last-frame protocol (windows/s counts those).
 Then one-window streaming inference latency on one thread: the paper's model run eagerly on the
 whole window against our serving path (last frame only, in ONNX Runtime), whole and as a stream
-splits it (the window's first frames between frames, then its last frame alone).
+splits it (the window's first frames between frames, then its last frame alone), and a span
+model's stream, whose every frame gives the next one its cache: nothing between frames.
 
     python bench/aepm_speed.py [--steps 20]
 """
@@ -24,24 +30,31 @@ from aepm.train import TrainSettings, loss_weights, window_loss
 
 PAPER = AEPMConfig(n_heads=8, causal=False, fused_attention=False)
 FAST = TrainSettings().model_config()
+SPAN_SETTINGS = TrainSettings(temporal_span=7, sequence_frames=64, batch_size=16)
+SPAN = SPAN_SETTINGS.model_config()
 
 
-def training_windows_per_s(config: AEPMConfig, steps: int, batch_size: int = 128) -> float:
+def training_windows_per_s(config: AEPMConfig, steps: int, settings: TrainSettings | None = None) -> float:
+    """Windows of the last-frame protocol trained per second: ``settings`` with sequences, or
+    batches of 128 windows."""
+    settings = settings or TrainSettings()
     torch.manual_seed(0)
     model = AEPM(config).train()
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-3)
-    weights = loss_weights(config, TrainSettings())
-    windows = torch.randn(batch_size, config.n_frames, config.n_tokens, config.in_channels)
+    weights = loss_weights(config, settings)
+    batch_size, frames = (settings.batch_size, settings.sequence_frames) if settings.sequence_frames else (128, 0)
+    windows = torch.randn(batch_size, frames or config.n_frames, config.n_tokens, config.in_channels)
+    windows_per_batch = batch_size * (frames - config.n_frames + 1 if frames else 1)
     timings = []
     for step in range(steps + 2):
         started = time.perf_counter()
-        loss = window_loss(model, windows, weights, best_of_n=step % 2 == 1)
+        loss = window_loss(model, windows, weights, best_of_n=step % 2 == 1, per_frame=bool(frames))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
         if step >= 2:  # the first steps warm up allocators and kernels
             timings.append(time.perf_counter() - started)
-    return batch_size / statistics.median(timings)
+    return windows_per_batch / statistics.median(timings)
 
 
 def streaming_latency_ms(config: AEPMConfig, path: str, repeats: int = 300) -> float:
@@ -49,7 +62,8 @@ def streaming_latency_ms(config: AEPMConfig, path: str, repeats: int = 300) -> f
     code does; ``window``, our serving path on the whole window (``WindowEstimator.batch``: the last
     frame alone, in ONNX Runtime); ``prefix`` and ``next``, the stream's split of that work
     (``WindowEstimator.prefixes``, done between frames, and ``next_frames``, what is left once the
-    window's last frame is in: the wait a stream sees)."""
+    window's last frame is in: the wait a stream sees); ``stream``, a span model's frame
+    (``stream_frames``), all the work a stream does per frame."""
     model = AEPM(config).eval()
     window = torch.randn(1, config.n_frames, config.n_tokens, config.in_channels)
     run: Callable[[], object]
@@ -65,6 +79,7 @@ def streaming_latency_ms(config: AEPMConfig, path: str, repeats: int = 300) -> f
             "window": lambda: estimator.batch(array),
             "prefix": lambda: estimator.prefixes(array[:, :-1]),
             "next": lambda: estimator.next_frames(array[:, -1], prefixes),
+            "stream": lambda: estimator.stream_frames(array[:, -1], prefixes),
         }[path]
     timings = []
     for _ in range(repeats):
@@ -81,15 +96,20 @@ def main() -> None:
     torch.set_num_threads(2)
     paper_rate = training_windows_per_s(PAPER, args.steps)
     fast_rate = training_windows_per_s(FAST, args.steps)
+    span_rate = training_windows_per_s(SPAN, args.steps, SPAN_SETTINGS)
     torch.set_num_threads(1)
     paper_ms = streaming_latency_ms(PAPER, "paper")
     fast_ms = {path: streaming_latency_ms(FAST, path) for path in ("window", "prefix", "next")}
+    span_ms = streaming_latency_ms(SPAN, "stream")
     print(f"fast path: {FAST}")
+    print(f"span: {SPAN}")
     print("                                      paper-faithful     fast   ratio")
     print(f"training (windows/s, 2t)              {paper_rate:14.0f} {fast_rate:8.0f} {fast_rate / paper_rate:6.2f}x")
+    print(f"training, span on sequences           {paper_rate:14.0f} {span_rate:8.0f} {span_rate / paper_rate:6.2f}x")
     for path, label in (("window", "one window"), ("next", "stream: after the last frame"),
                         ("prefix", "stream: between frames")):  # fmt: skip
         print(f"{label + ' (ms, 1t)':37} {paper_ms:14.2f} {fast_ms[path]:8.2f} {paper_ms / fast_ms[path]:6.2f}x")
+    print(f"{'span stream: a frame, all (ms, 1t)':37} {paper_ms:14.2f} {span_ms:8.2f} {paper_ms / span_ms:6.2f}x")
 
 
 if __name__ == "__main__":

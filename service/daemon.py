@@ -369,14 +369,14 @@ class Daemon:
         next frame, when it comes, waits for its own part alone. (The model in a thread of its own,
         overlapping the next pass's filters, was slower: 12 against 9 ms p99 for one device, 40
         against 25 for two; the hand-over and the interpreter lock cost more than the overlap gave.)"""
-        samples = aepm_samples(self.estimator, [frame for _, _, frame in pending])
+        samples, following = aepm_samples(self.estimator, [frame for _, _, frame in pending])
         thigh_windows = [frame.thigh_window for _, _, frame in pending if frame.thigh_window is not None]
         thighs = iter(self.thigh.estimate_windows(np.stack(thigh_windows)) if self.thigh and thigh_windows else ())
         for k, (device, pipeline, frame) in enumerate(pending):
             aepm = samples.get(k)
             thigh = None if frame.thigh_window is None else RawEstimate(*next(thighs))
             with self._lock:
-                estimate = pipeline.finish(frame, aepm, thigh)
+                estimate = pipeline.finish(frame, aepm, thigh, following.get(k))
                 if estimate is None or pipeline is not device.pipeline:
                     continue
                 device.counters["published"] += 1

@@ -19,7 +19,9 @@ frames a batch completes, with AEPM's window; the daemon runs the model on the w
 device together (:func:`aepm_samples`) and hands each frame its samples in
 :meth:`DevicePipeline.finish`. Between frames it computes what AEPM can of the next windows
 (their first 24 frames, :func:`prefixes_wanted`), so that a frame, once its last sample is in,
-waits for AEPM's work on that frame alone. :meth:`DevicePipeline.push` does all this for one device.
+waits for AEPM's work on that frame alone; a span model's frame gives the next one's prefix
+itself, so past a stream's first window nothing is computed between frames.
+:meth:`DevicePipeline.push` does all this for one device.
 """
 
 import math
@@ -67,6 +69,7 @@ class PendingFrame:
     thigh_window: np.ndarray | None  # (W, 3) the thigh estimator's; None without it or its sensor
     received_s: float  # arrival (perf_counter) of the message that completed the frame
     prefix: Prefix | None = None  # AEPM's work on the window's first frames, done before it came
+    index: int = -1  # on the model-rate grid; -1 for a prediction between model frames
 
 
 class DevicePipeline:
@@ -106,6 +109,7 @@ class DevicePipeline:
         self._window_end = -1  # the index of the window's newest frame
         self._prefix: tuple[int, Prefix] | None = None  # for the frame of that index
         self.frames_from_prefix = 0  # frames whose AEPM window was finished from its last frame
+        self.prefixes_made = 0  # prefixes computed between frames (a span model's frames give their own)
         self.last_t_s = dict.fromkeys(self.preset.segments, -math.inf)
         self.publishing = False  # from the first estimate on, every frame is published
         self.frames_skipped = 0
@@ -117,11 +121,12 @@ class DevicePipeline:
     def push(self, segment: str, batch: ImuBatch, received_s: float | None = None) -> list[KneeEstimate]:
         """One sensor's batch; returns the estimates of the frames it completes."""
         frames = self.advance(segment, batch, time.perf_counter() if received_s is None else received_s)
-        samples = aepm_samples(self.estimator, frames)
+        samples, following = aepm_samples(self.estimator, frames)
         estimates = []
         for k, frame in enumerate(frames):
             thigh = None if frame.thigh_window is None else self.thigh.estimate_window(frame.thigh_window)  # type: ignore[union-attr]
-            estimates.append(self.finish(frame, samples.get(k), None if thigh is None else RawEstimate(*thigh)))
+            raw_thigh = None if thigh is None else RawEstimate(*thigh)
+            estimates.append(self.finish(frame, samples.get(k), raw_thigh, following.get(k)))
         for pipeline, prefix in prefixes_wanted(self.estimator, [self]):
             pipeline.set_prefix(prefix)
         return [e for e in estimates if e is not None]
@@ -200,7 +205,7 @@ class DevicePipeline:
                 self.thigh_window.clear()
             if len(self.thigh_window) == self.thigh_window.maxlen:
                 thigh_window = np.stack(self.thigh_window)
-        return PendingFrame(t_s, window, thigh_window, received_s, prefix)
+        return PendingFrame(t_s, window, thigh_window, received_s, prefix, index)
 
     def prefix_wanted(self) -> np.ndarray | None:
         """(F-1, T, C) the first frames of the next frame's window, when they are known and their
@@ -215,10 +220,20 @@ class DevicePipeline:
     def set_prefix(self, prefix: Prefix) -> None:
         """The ``Prefix`` of :meth:`prefix_wanted`'s frames, for the next frame."""
         self._prefix = (self.next_frame, prefix)
+        self.prefixes_made += 1
 
-    def finish(self, frame: PendingFrame, samples: np.ndarray | None, thigh: RawEstimate | None) -> KneeEstimate | None:
+    def finish(
+        self,
+        frame: PendingFrame,
+        samples: np.ndarray | None,
+        thigh: RawEstimate | None,
+        following: Prefix | None = None,
+    ) -> KneeEstimate | None:
         """The frame's estimate from AEPM's (N, C) knee-token samples (None without a window) and the
-        thigh estimator's (None without its window); None before the first frame with either."""
+        thigh estimator's (None without its window); None before the first frame with either.
+        ``following``: a span model's prefix of the next frame's window, from this frame's pass."""
+        if following is not None:
+            self._prefix = (frame.index + 1, following)
         aepm = None
         if samples is not None:
             flexion = flexion_from_knee_token(samples, self.settings.preset)
@@ -240,20 +255,29 @@ def _message(estimate: RawEstimate | None) -> SourceEstimate | None:
     return None if estimate is None else SourceEstimate(mean_deg=estimate.mean_deg, var_deg2=estimate.var_deg2)
 
 
-def aepm_samples(estimator: WindowEstimator, frames: list[PendingFrame]) -> dict[int, np.ndarray]:
+def aepm_samples(
+    estimator: WindowEstimator, frames: list[PendingFrame]
+) -> tuple[dict[int, np.ndarray], dict[int, Prefix]]:
     """AEPM's (N, C) samples of every frame with a window, by position in ``frames`` (of any
     devices), in one pass each: from the window's last frame where its prefix was computed before
-    it came, else from the whole window."""
+    it came, else from the whole window. With a span model, also each frame's prefix of its next
+    window (for :meth:`DevicePipeline.finish`): past its first window, a stream needs no other."""
     samples: dict[int, np.ndarray] = {}
+    following: dict[int, Prefix] = {}
     nexts = [k for k, f in enumerate(frames) if f.window is not None and f.prefix is not None]
     wholes = [k for k, f in enumerate(frames) if f.window is not None and f.prefix is None]
     if nexts:
         last_frames = np.stack([frames[k].window[-1] for k in nexts])  # type: ignore[index]
-        out = estimator.next_frames(last_frames, [frames[k].prefix for k in nexts])  # type: ignore[misc]
+        prefixes = [frames[k].prefix for k in nexts]
+        if estimator.streams:
+            out, after = estimator.stream_frames(last_frames, prefixes)  # type: ignore[arg-type]
+            following.update(zip(nexts, after, strict=True))
+        else:
+            out = estimator.next_frames(last_frames, prefixes)  # type: ignore[arg-type]
         samples.update(zip(nexts, out, strict=True))
     if wholes:
         samples.update(zip(wholes, estimator.batch(np.stack([frames[k].window for k in wholes])), strict=True))  # type: ignore[misc]
-    return samples
+    return samples, following
 
 
 def prefixes_wanted(estimator: WindowEstimator, pipelines: list[DevicePipeline]) -> list[tuple[DevicePipeline, Prefix]]:

@@ -104,6 +104,22 @@ def test_a_sequence_trains_as_its_windows_last_frames(best_of_n):
     torch.testing.assert_close(along, alone, atol=1e-6, rtol=1e-5)
 
 
+def test_a_span_model_streams_one_frame_at_a_time():
+    """The first window from its prefix, then each frame from the last one's cache: the samples of
+    the window that ends at each frame."""
+    model = _random_causal_model(10, True, 7)
+    with torch.no_grad():
+        sequence = torch.randn(2, 40, 16, 3)
+        cache = [c[:, :, -6:] for c in model.encode_prefix(sequence[:, :24])]
+        for frame in range(24, 40):
+            samples, cache = model.stream_estimates(sequence[:, frame], cache)
+            assert all(c.shape == (2 * 16, 2, 6, 16) for c in cache)
+            window = model.last_frame_estimates(sequence[:, frame - 24 : frame + 1])
+            torch.testing.assert_close(samples, window, atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="span"):
+        _random_causal_model(10, True).stream_estimates(sequence[:, 24], cache)
+
+
 def test_causal_estimates_ignore_later_frames():
     torch.manual_seed(2)
     model = AEPM(AEPMConfig(causal=True, n_heads=2)).eval()
@@ -285,3 +301,19 @@ def test_serving_path_equals_the_evaluation_path():
         serve.prefixes(windows)
     with pytest.raises(ValueError, match="one frame"):
         serve.next_frames(windows[:, -1], prefixes[:2])
+
+
+def test_a_span_model_serves_a_stream_one_frame_at_a_time():
+    """The first window's prefix, then each frame from the frame before's: the samples of each
+    window, as ``batch`` gives them, for two streams at once."""
+    serve = WindowEstimator(_random_causal_model(11, True, 7))
+    tokens = np.random.default_rng(1).normal(size=(2, 45, 16, 3)).astype(np.float32)
+    prefixes = serve.prefixes(tokens[:, :24])
+    assert serve.streams and prefixes[0].cache[0].shape == (16, 2, 6, 16)  # the span's latest frames only
+    for end in range(25, 46):
+        samples, prefixes = serve.stream_frames(tokens[:, end - 1], prefixes)
+        np.testing.assert_allclose(samples, serve.batch(tokens[:, end - 25 : end]), atol=1e-5)
+    np.testing.assert_allclose(serve.next_frames(tokens[:, 24], serve.prefixes(tokens[:, :24])),
+                               serve.batch(tokens[:, :25]), atol=1e-5)  # fmt: skip
+    with pytest.raises(ValueError, match="span model"):
+        WindowEstimator(_random_causal_model(11, True)).stream_frames(tokens[:, 24], prefixes)

@@ -23,9 +23,9 @@ from service.messages import ImuBatch
 from service.pipeline import DevicePipeline, PipelineSettings
 
 
-def _model(preset: str) -> AEPM:
+def _model(preset: str, temporal_span: int = 0) -> AEPM:
     torch.manual_seed(0)
-    model = AEPM(TrainSettings(preset=preset).model_config()).eval()
+    model = AEPM(TrainSettings(preset=preset, temporal_span=temporal_span).model_config()).eval()
     with torch.no_grad():
         for parameter in model.parameters():
             parameter.normal_(0.0, 0.2)
@@ -44,9 +44,11 @@ def _batches(suit, size: int) -> list[tuple[str, ImuBatch]]:
     return sorted(messages, key=lambda m: m[1].t[-1])
 
 
-def test_live_estimates_equal_offline_evaluation(data_root):
+@pytest.mark.parametrize("temporal_span", [0, 7])
+def test_live_estimates_equal_offline_evaluation(data_root, temporal_span):
+    """With a span model, offline evaluation runs along the track and the stream frame by frame."""
     file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
-    model = _model("legs4")
+    model = _model("legs4", temporal_span)
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=1)
     track = track_from_imu(file, "legs4", NOISE_PROFILES["mems"], seed=1)
@@ -72,6 +74,10 @@ def test_live_estimates_equal_offline_evaluation(data_root):
     # Both of AEPM's paths gave those numbers: most windows were finished from their last frame on
     # a prefix made beforehand; where a batch completes several frames, the later ones are whole.
     assert compared / 2 < pipeline.frames_from_prefix < compared
+    # A window model's prefixes are all computed between frames; a span model's frame gives the
+    # next one's, so prefixes are made only after a frame finished whole (here 45 against 73).
+    made, used = pipeline.prefixes_made, pipeline.frames_from_prefix
+    assert made < 0.7 * used if temporal_span else made >= used
     assert all(e.status in ("ok", "degraded") and np.isfinite(e.angle_deg) for e in estimates)
 
 
