@@ -4,7 +4,10 @@ A MixSTE encoder (alternating spatial and temporal transformer blocks) reads a w
 tokens with the right knee masked; three MLP decoders give, per frame and token, a mean, a
 log-variance and N raw samples S, reparameterised as x̂ᵢ = μ + σ / std(S) · Sᵢ.
 This is the fast implementation we train and serve with (fused scaled-dot-product attention);
-``aepm/reference.py`` is the plain one it is tested against, with the same parameters.
+``aepm/reference.py`` is the plain one it is tested against, with the same parameters. With a
+temporal span (``AEPMConfig.temporal_span``) the temporal blocks attend to a few frames back with
+relative positions: the window's last frame still sees the window, and nothing else, but every
+frame of a longer sequence is then its own window's last, computed once.
 
 Shapes: B windows, F frames, T tokens, D embedding, N samples.
 """
@@ -222,7 +225,8 @@ class AEPM(nn.Module):
 
     def encode(self, x: torch.Tensor, spatial_hook: Callable[[int, torch.Tensor], None] | None = None) -> torch.Tensor:
         """(B, F, T, C) normalised tokens -> (B, F, T, D) features; ``spatial_hook(layer, h)`` sees
-        each spatial block's input (B·F, T, D), for the attention analysis."""
+        each spatial block's input (B·F, T, D), for the attention analysis. F is the window, or for
+        a span model any number of frames."""
         b, f, t, _ = x.shape
         h = self.embed(x).reshape(b * f, t, -1) + self.spatial_pos  # (B·F, T, D)
         for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):

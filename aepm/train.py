@@ -73,6 +73,9 @@ class TrainSettings:
     # 25th on the last frame of its own window, so one pass trains L - 24 windows of the protocol;
     # ``batch_size`` then counts sequences and ``windows_per_epoch`` those windows.
     sequence_frames: int = 0
+    # A sequence's first 24 frames see less than a window, as a window's first frames do; their
+    # weight against ``last_frame_weight`` for each frame that sees a whole window.
+    early_frame_weight: float = 1.0
 
     def model_config(self) -> AEPMConfig:
         return AEPMConfig(
@@ -90,12 +93,13 @@ def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
 
 
 def loss_weights(config: AEPMConfig, settings: TrainSettings) -> torch.Tensor:
-    """(F, T, 1) weights summing to one, the knee token emphasised: for a window, its last frame
-    too; for a sequence, its windows' last frames alone, equally."""
+    """(F, T, 1) weights summing to one, the knee token emphasised, and the frames that see a whole
+    window: a window's last, or a sequence's frames from the 25th on."""
     token = torch.ones(config.n_tokens)
     token[config.knee_index] = settings.knee_weight
     if settings.sequence_frames:
-        frame = (torch.arange(settings.sequence_frames) >= config.n_frames - 1).float()
+        whole = torch.arange(settings.sequence_frames) >= config.n_frames - 1
+        frame = torch.where(whole, settings.last_frame_weight, settings.early_frame_weight)
     else:
         frame = torch.ones(config.n_frames)
         frame[-1] = settings.last_frame_weight

@@ -75,6 +75,7 @@ def _train(args: argparse.Namespace) -> int:
         max_minutes=args.max_minutes, perturb_inputs=args.sensors != "paper" if args.perturb is None else args.perturb,
         mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration, ema_decay=args.ema,
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
+        early_frame_weight=args.early_frame_weight,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -213,6 +214,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--sequence-frames", type=int, default=_TRAIN_DEFAULTS.sequence_frames,
         help="train a span model on sequences this long, every frame past the first window a window's "
         "last (--batch-size then counts sequences); 0: on windows",
+    )  # fmt: skip
+    fit.add_argument(
+        "--early-frame-weight", type=float, default=_TRAIN_DEFAULTS.early_frame_weight,
+        help="loss weight of a sequence's first 24 frames (less than a window behind them)",
     )  # fmt: skip
     fit.add_argument(
         "--perturb", action=argparse.BooleanOptionalAction, default=None,

@@ -93,7 +93,7 @@ def test_a_span_model_gives_every_window_of_a_sequence_in_one_pass():
 @pytest.mark.parametrize("best_of_n", [False, True])
 def test_a_sequence_trains_as_its_windows_last_frames(best_of_n):
     """The loss of a 30-frame sequence is the mean loss of its 6 windows' last frames."""
-    settings = TrainSettings(temporal_span=7, sequence_frames=30)
+    settings = TrainSettings(temporal_span=7, sequence_frames=30, early_frame_weight=0.0)
     model = _random_causal_model(8, True, 7)
     sequence = torch.randn(1, 30, 16, 3)
     along = window_loss(model, sequence, loss_weights(model.config, settings), best_of_n, per_frame=True)
