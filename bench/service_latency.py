@@ -12,6 +12,7 @@
     python bench/service_latency.py                       # one device, peer to peer and through a router
     python bench/service_latency.py --devices 1,2,4,6,8   # capacity: the largest count with no drop, p99 <= 20 ms
     python bench/service_latency.py --devices 2,4 --daemons 2   # one daemon per core, devices shared out
+    python bench/service_latency.py --weights FILE        # another AEPM (a span model streams)
 
 Sensors batch ``--samples-per-message`` samples per message (2: one message per sensor per model
 frame). This script's own publishing shares the 2 cores with the daemon.
@@ -49,7 +50,8 @@ def _free_endpoint() -> str:
         return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
-def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool, n_daemons: int = 1) -> dict:
+def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool, n_daemons: int = 1,
+        weights: str | None = None) -> dict:  # fmt: skip
     recording, suit = walk_suit(default_data_root() / "h36m/S5/walking_1.txt.xz", round(motion_s * 50))  # 50 Hz mocap
     devices = [f"bench{k}" for k in range(n_devices)]
     messages = sorted((m for d in devices for m in replay_messages(d, suit, recording, samples_per_message)
@@ -68,8 +70,9 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
     for k in range(n_daemons):  # each daemon its share of the devices (a peer listens on its own port)
         mine = devices[k::n_daemons]
         own = where if router or k == 0 else ["--listen", _free_endpoint(), "--connect", endpoint]
+        model = ["--weights", weights] if weights else []
         serves.append(subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--devices", ",".join(mine),
-                                        *own], stderr=subprocess.PIPE, text=True))  # fmt: skip
+                                        *own, *model], stderr=subprocess.PIPE, text=True))  # fmt: skip
         while '"event": "serving"' not in serves[-1].stderr.readline():
             pass
     session = (
@@ -127,6 +130,7 @@ def main() -> None:
     parser.add_argument("--samples-per-message", type=int, default=2)
     parser.add_argument("--no-router", action="store_true", help="skip the run through a router")
     parser.add_argument("--daemons", type=int, default=1, help="daemons sharing the devices (one per core)")
+    parser.add_argument("--weights", help="the daemons' AEPM (default: the shipped full model)")
     args = parser.parse_args()
     counts = [int(c) for c in args.devices.split(",")]
     runs = [(n, False) for n in counts] + ([] if args.no_router or counts != [1] else [(1, True)])
@@ -134,7 +138,7 @@ def main() -> None:
     print("| devices | through | estimates | every frame | latency median / p99 (ms) | end to end median / p99 (ms) |")
     print("|---:|---|---:|---|---|---|")
     for n_devices, router in runs:
-        r = run(n_devices, args.seconds, args.samples_per_message, router, args.daemons)
+        r = run(n_devices, args.seconds, args.samples_per_message, router, args.daemons, args.weights)
         through, every = "router" if router else "peer", "yes" if r["every_frame"] else "NO"
         print(f"| {n_devices} | {through} | {r['estimates']} | {every} "
               f"| {r['latency_ms'][0]:.2f} / {r['latency_ms'][1]:.2f} "
