@@ -6,9 +6,9 @@ its code does (8 heads, attention computed step by step, decoders and loss on ev
 is what `kneestream train` runs (fused attention, our head count, causal temporal attention).
 "span" is the same model with a temporal span of 7 frames (``AEPMConfig.temporal_span``: local
 causal attention, relative positions; the last frame still sees exactly the 25-frame window)
-trained as `kneestream train --temporal-span 7 --sequence-frames 64 --batch-size 16` does: 16
-sequences of 64 frames, each frame from the 25th on the last frame of its own window, so a step
-trains 16 x 40 windows of the last-frame protocol (windows/s counts those).
+trained as `kneestream train --temporal-span 7 --sequence-frames 32 --batch-size 64` does: 64
+sequences of 32 frames, each frame from the 25th on the last frame of its own window, so a step
+trains 64 x 8 windows of the last-frame protocol (windows/s counts those).
 Then one-window streaming inference latency on one thread: the paper's model run eagerly on the
 whole window against our serving path (last frame only, in ONNX Runtime), whole and as a stream
 splits it (the window's first frames between frames, then its last frame alone), and a span
@@ -30,7 +30,7 @@ from aepm.train import TrainSettings, loss_weights, window_loss
 
 PAPER = AEPMConfig(n_heads=8, causal=False, fused_attention=False)
 FAST = TrainSettings().model_config()
-SPAN_SETTINGS = TrainSettings(temporal_span=7, sequence_frames=64, batch_size=16)
+SPAN_SETTINGS = TrainSettings(temporal_span=7, sequence_frames=32, batch_size=64)
 SPAN = SPAN_SETTINGS.model_config()
 
 
