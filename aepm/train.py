@@ -248,7 +248,8 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
                 torch.from_numpy(perturbation.apply(windows, config.knee_index, augmentation_rng))
                 if settings.perturb_inputs else None
             )  # fmt: skip
-            loss = window_loss(model, torch.from_numpy(windows), weights, best_of_n, inputs, windows_per_sample > 1)
+            per_frame = bool(settings.sequence_frames)
+            loss = window_loss(model, torch.from_numpy(windows), weights, best_of_n, inputs, per_frame)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if settings.grad_clip:
