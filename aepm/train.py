@@ -181,11 +181,11 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     checkpoint_path = run_dir / "checkpoint.pt"
     started = time.perf_counter()
 
-    train_tracks = load_tracks(settings, "train")
-    validation_tracks = load_tracks(settings, "validation")
     config = settings.model_config()
     if settings.sequence_frames and (not config.temporal_span or settings.sequence_frames < config.n_frames):
         raise ValueError("training on sequences needs a span model and sequences at least a window long")
+    train_tracks = load_tracks(settings, "train")
+    validation_tracks = load_tracks(settings, "validation")
     windows_per_sample = settings.sequence_frames - config.n_frames + 1 if settings.sequence_frames else 1
     sampler = WindowSampler(train_tracks, settings.sequence_frames or config.n_frames)
     validation = WindowSampler(validation_tracks, config.n_frames)

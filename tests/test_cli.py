@@ -52,6 +52,8 @@ def test_inspect_user_rig_reports_missing_segments(data_root, tmp_path, capsys):
         (["inspect", "x.bvh", "--format", "fbx"], "invalid choice: 'fbx'"),
         (["inspect", "x.bvh"], "the following arguments are required: --format"),
         (["flap"], "invalid choice: 'flap'"),
+        (["train", "--temporal-span", "8", "--data", "."], "a span of 8 frames over 4 layers sees past the window"),
+        (["train", "--sequence-frames", "32", "--data", "."], "training on sequences needs a span model"),
     ],
 )
 def test_bad_flags_and_files_fail_in_one_line(args, message):
