@@ -70,7 +70,7 @@ def _along_sequence(model: AEPM, tokens: torch.Tensor, chunk_frames: int = 128, 
         # attention keeps those repeats out of the frames before them
         samples = model.estimates(model.normalise(tokens[frames[i : i + batch_size]]))[:, :, context:]
         knee = model.denormalise(samples)[..., model.config.knee_index, :]  # (B, N, chunk, C)
-        knees.append(knee.permute(0, 2, 1, 3).reshape(-1, *knee.shape[1:2], knee.shape[-1]))  # (B·chunk, N, C)
+        knees.append(knee.transpose(1, 2).reshape(-1, knee.shape[1], knee.shape[3]))  # (B·chunk, N, C)
     return torch.cat(knees)[: len(tokens) - context]
 
 

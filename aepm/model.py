@@ -48,7 +48,7 @@ class AEPMConfig:
     def __post_init__(self) -> None:
         if self.temporal_span and not self.causal:
             raise ValueError("a temporal span needs causal temporal attention")
-        if self.depth * (self.temporal_span - 1) + 1 > self.n_frames:
+        if self.receptive_frames > self.n_frames:
             raise ValueError(f"a span of {self.temporal_span} frames over {self.depth} layers sees past the window")
 
     @property
