@@ -45,7 +45,7 @@ def main() -> None:
         for i, s in enumerate(segments):
             stream = suit.streams[s]
             wxyz[i] = filters[s].update(stream.gyr_rad_s[k], stream.acc_m_s2[k], stream.mag_ut[k])
-        calibration.frame_quats(wxyz)
+        calibration.segment_orientations({s: wxyz[i][None] for i, s in enumerate(segments)}, 50.0)
         timings.append(time.perf_counter() - started)
     print(f"suit: {len(segments)} sensors at {suit.rate_hz:g} Hz, {duration_s:.1f} s")
     print(f"batch: {batch_s:.2f} s, {duration_s / batch_s:.0f}x real time")

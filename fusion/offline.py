@@ -9,7 +9,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
 from aepm.evaluate import TrackEstimate
 from aepm.windows import MODEL_RATE_HZ, TokenTrack
@@ -45,7 +44,7 @@ def thigh_series(model: ThighRegressor, track: TokenTrack, n_frames: int) -> Kne
     """The thigh estimator's raw series on the frames an ``n_frames`` AEPM window scores."""
     if track.thigh_quats is None:
         raise ValueError("the thigh-only estimator needs segment orientations (not the paper preset)")
-    features = thigh_features(Rotation.from_quat(track.thigh_quats), MODEL_RATE_HZ)[1:]  # (F, 3)
+    features = thigh_features(track.thigh_quats, MODEL_RATE_HZ)[1:]  # (F, 3)
     windows = feature_windows(features, model.config.n_frames)[n_frames - model.config.n_frames :]
     mean, logvar = model(torch.from_numpy(np.ascontiguousarray(windows)))
     return KneeSeries(mean.numpy().astype(float), np.exp(logvar.numpy().astype(float)))

@@ -15,16 +15,19 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 from torch import nn
+
+from aepm.serving import onnx_session
+from imu_pose import quaternions
 
 UP = np.array([0.0, 1.0, 0.0])
 
 
-def thigh_angles_rad(thigh: Rotation) -> np.ndarray:
-    """(F, 2) sagittal and frontal angle of the thigh's long axis."""
-    axis = thigh.apply([0.0, -1.0, 0.0])  # hip to knee
-    lateral = thigh.apply([1.0, 0.0, 0.0])
+def thigh_angles_rad(thigh_quats: np.ndarray) -> np.ndarray:
+    """(F, 2) sagittal and frontal angle of the thigh's long axis, from (F, 4) [x, y, z, w]
+    orientations."""
+    axis = quaternions.apply(thigh_quats, np.array([0.0, -1.0, 0.0]))  # hip to knee
+    lateral = quaternions.apply(thigh_quats, np.array([1.0, 0.0, 0.0]))
     forward = np.cross(lateral, UP)  # horizontal: left x up is forward
     forward /= np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
     sideways = np.cross(UP, forward)
@@ -33,9 +36,9 @@ def thigh_angles_rad(thigh: Rotation) -> np.ndarray:
     return np.column_stack([sagittal, frontal])
 
 
-def thigh_features(thigh: Rotation, rate_hz: float) -> np.ndarray:
-    """(F, 3) float32 [θ rad, θ rate rad/s, ψ rad] of the thigh's orientations at ``rate_hz``."""
-    angles = thigh_angles_rad(thigh)
+def thigh_features(thigh_quats: np.ndarray, rate_hz: float) -> np.ndarray:
+    """(F, 3) float32 [θ rad, θ rate rad/s, ψ rad] of the thigh's (F, 4) orientations at ``rate_hz``."""
+    angles = thigh_angles_rad(thigh_quats)
     sagittal = np.unwrap(angles[:, 0])
     rate = np.zeros_like(sagittal)
     rate[1:] = np.diff(sagittal) * rate_hz  # backward difference: causal
@@ -75,16 +78,36 @@ class ThighRegressor(nn.Module):
         logvar = out[:, 1] + 2.0 * torch.log(self.knee_std_deg)
         return mean, logvar
 
-    @torch.no_grad()
+
+class ThighEstimator:
+    """The thigh estimator's serving path: the regressor in ONNX Runtime, one thread. Torch's eager
+    forward of so small a network is mostly operator overhead (about 0.2 ms a call against 0.03)."""
+
+    def __init__(self, model: ThighRegressor) -> None:
+        self.config = model.config
+        windows = torch.zeros(2, self.config.n_frames, self.config.n_features)
+        self._session = onnx_session(_Gaussian(model), (windows,), {"windows": "windows"},
+                                     {"mean": "windows", "var": "windows"})  # fmt: skip
+
     def estimate_window(self, window: np.ndarray) -> tuple[float, float]:
         """One (W, 3) window of raw features -> knee flexion mean (deg) and variance (deg²)."""
         return self.estimate_windows(window[None])[0]
 
-    @torch.no_grad()
     def estimate_windows(self, windows: np.ndarray) -> list[tuple[float, float]]:
         """(B, W, 3) windows (several devices') -> B (mean deg, variance deg²), in one pass."""
-        mean, logvar = self(torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32)))
-        return list(zip(mean.tolist(), torch.exp(logvar).tolist(), strict=True))
+        mean, var = self._session.run(None, {"windows": np.ascontiguousarray(windows, dtype=np.float32)})
+        return list(zip(mean.tolist(), var.tolist(), strict=True))
+
+
+class _Gaussian(nn.Module):
+    def __init__(self, model: ThighRegressor) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, windows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, W, 3) raw feature windows -> mean (B,) and variance (B,), deg and deg²."""
+        mean, logvar = self.model(windows)
+        return mean, torch.exp(logvar)
 
 
 def feature_windows(features: np.ndarray, n_frames: int) -> np.ndarray:

@@ -36,7 +36,7 @@ class ThighTrack:
 def thigh_track(file: DatasetFile) -> ThighTrack:
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     orientations = segment_orientations(resample(recording.motion, MODEL_RATE_HZ), recording.rig)
-    features = thigh_features(orientations.rotation("r_thigh"), MODEL_RATE_HZ)
+    features = thigh_features(orientations.quats[:, orientations.segments.index("r_thigh")], MODEL_RATE_HZ)
     return ThighTrack(str(file.path), file.category, features, knee_flexion_deg(orientations).astype(np.float32))
 
 

@@ -20,6 +20,7 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from imu_pose import quaternions
 from imu_pose.canonical import SegmentOrientations
 from imu_pose.synthetic import CANONICAL_TO_ENU
 
@@ -56,22 +57,15 @@ class Calibration:
         return Rotation.from_rotvec([0.0, 0.0, self.facing_rad]) * _FACING_NORTH
 
     def segment_orientations(self, sensor_wxyz: dict[str, np.ndarray], rate_hz: float) -> SegmentOrientations:
-        """Segment orientations (canonical frame) from filter outputs sampled together."""
+        """Segment orientations (canonical frame) from filter outputs sampled together: per frame
+        and sensor ``C⁻¹ · S · M⁻¹`` (C the canonical frame in ENU, S the sensor, M its mounting)."""
         segments = tuple(s for s in self.mounting if s in sensor_wxyz)
         wxyz = np.stack([sensor_wxyz[s] for s in segments], axis=1)  # (F, S, 4)
-        mounts_inverse = Rotation.concatenate([self.mounting[s] for s in segments]).inv()
-        n_frames = wxyz.shape[0]
-        # every frame and sensor in one product: (F·S,) rotations, frame-major
-        sensors = _rotation(wxyz.reshape(-1, 4))
-        mounts = mounts_inverse[np.tile(np.arange(len(segments)), n_frames)]
-        quats = (self.canonical_to_enu.inv() * sensors * mounts).as_quat().reshape(n_frames, len(segments), 4)
+        to_canonical, mounts_inverse = self._turns
+        columns = [list(self.mounting).index(s) for s in segments]
+        sensors = wxyz[..., [1, 2, 3, 0]]  # scipy's order
+        quats = quaternions.multiply(quaternions.multiply(to_canonical, sensors), mounts_inverse[columns])
         return SegmentOrientations(rate_hz, segments, quats)
-
-    def frame_quats(self, sensor_wxyz: np.ndarray) -> np.ndarray:
-        """One frame, streaming: (S, 4) filter outputs [w, x, y, z] of the sensors in ``mounting``
-        order -> (S, 4) segment orientations [x, y, z, w], canonical frame, in one vectorised step."""
-        to_canonical, mounts_inverse = self._frame_rotations
-        return (to_canonical * _rotation(sensor_wxyz) * mounts_inverse).as_quat()
 
     def as_dict(self) -> dict:
         """JSON-ready: mountings as [x, y, z, w] quaternions, and the facing."""
@@ -92,8 +86,10 @@ class Calibration:
         return cls(mounting, facing_rad)
 
     @cached_property
-    def _frame_rotations(self) -> tuple[Rotation, Rotation]:
-        return self.canonical_to_enu.inv(), Rotation.concatenate(list(self.mounting.values())).inv()
+    def _turns(self) -> tuple[np.ndarray, np.ndarray]:
+        """(4,) ENU -> canonical, and (S, 4) each mounting's inverse, in ``mounting`` order."""
+        mounts = Rotation.concatenate(list(self.mounting.values()))
+        return self.canonical_to_enu.inv().as_quat(), mounts.inv().as_quat()
 
 
 # CANONICAL_TO_ENU puts canonical -Z on north; a wearer facing north has +Z there.

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 from itertools import pairwise
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from imu_pose import quaternions
 from imu_pose.calibration import Calibration, CalibrationError, CalibrationSettings, calibrate, check_still
 from imu_pose.calibration_protocol import facing_span_s as protocol_facing_span_s
 from imu_pose.calibration_protocol import still_span_s as protocol_still_span_s
@@ -96,8 +96,8 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray
 
     scipy's ``Slerp`` (the reference, ``tests/test_front_end.py``) rebuilds every interval's rotation
     vector per call: per frame and sensor, that was most of the service's latency. Here only the
-    intervals that bracket the grid are interpolated, for all sensors in one ``Rotation`` product,
-    with ``Slerp``'s arithmetic (``q0 · exp(α log(q0⁻¹ q1))``), so the numbers are the same.
+    intervals that bracket the grid are interpolated, for all sensors at once, with ``Slerp``'s
+    arithmetic (``q0 · exp(α log(q0⁻¹ q1))``) on plain arrays (``imu_pose.quaternions``).
     """
     first, second, alpha = [], [], []
     for track in tracks:
@@ -110,12 +110,10 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray
         index = np.minimum(np.maximum(np.searchsorted(times, t) - 1, 0), len(times) - 2)  # as Slerp: [t_i, t_i+1)
         first.append(wxyz[index]), second.append(wxyz[index + 1])
         alpha.append((t - times[index]) / (times[index + 1] - times[index]))
-    # (S, F, 4) -> (F·S,) rotations, frame-major
-    q0 = Rotation.from_quat(np.stack(first, axis=1).reshape(-1, 4)[:, [1, 2, 3, 0]])
-    q1 = Rotation.from_quat(np.stack(second, axis=1).reshape(-1, 4)[:, [1, 2, 3, 0]])
-    step = (q0.inv() * q1).as_rotvec() * np.stack(alpha, axis=1).reshape(-1, 1)
-    xyzw = (q0 * Rotation.from_rotvec(step)).as_quat()
-    return xyzw[:, [3, 0, 1, 2]].reshape(len(grid_s), len(tracks), 4)
+    # each (F, S, 4) [x, y, z, w], and (F, S) fractions
+    q0 = np.stack(first, axis=1)[..., [1, 2, 3, 0]]
+    q1 = np.stack(second, axis=1)[..., [1, 2, 3, 0]]
+    return quaternions.slerp(q0, q1, np.stack(alpha, axis=1))[..., [3, 0, 1, 2]]
 
 
 class StreamingFrontEnd:

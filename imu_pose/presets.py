@@ -13,8 +13,8 @@ the whole motion about the vertical therefore changes no token.
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from imu_pose import quaternions
 from imu_pose.canonical import SegmentOrientations
 from imu_pose.segments import SEGMENT_PARENT, SEGMENTS
 
@@ -62,16 +62,16 @@ for _preset in PRESETS.values():
     assert _preset.segments[0] == "pelvis" and "r_shank" not in _preset.segments
 
 
-def heading_rad(pelvis: Rotation) -> np.ndarray:
-    """Heading about the vertical: the twist of ``Q = R_y(heading) · swing``, shape (F,)."""
-    quats = pelvis.as_quat()  # [x, y, z, w]
-    return 2.0 * np.arctan2(quats[:, 1], quats[:, 3])
+def heading_rad(pelvis_quats: np.ndarray) -> np.ndarray:
+    """(F,) heading about the vertical of (F, 4) [x, y, z, w] orientations: the twist of
+    ``Q = R_y(heading) · swing``."""
+    return 2.0 * np.arctan2(pelvis_quats[:, 1], pelvis_quats[:, 3])
 
 
-def root_token(pelvis: Rotation, rate_hz: float) -> np.ndarray:
+def root_token(pelvis_quats: np.ndarray, rate_hz: float) -> np.ndarray:
     """(F, 3) heading-invariant pelvis: [tilt_x, yaw_rate_rad_s, tilt_z]."""
-    heading = np.unwrap(heading_rad(pelvis))
-    tilt = (Rotation.from_euler("y", -heading[:, None]) * pelvis).as_rotvec()
+    heading = np.unwrap(heading_rad(pelvis_quats))
+    tilt = quaternions.as_rotvec(quaternions.multiply(quaternions.about_y(-heading), pelvis_quats))
     yaw_rate = np.zeros_like(heading)
     yaw_rate[1:] = np.diff(heading) * rate_hz
     return np.column_stack([tilt[:, 0], yaw_rate, tilt[:, 2]])
@@ -83,13 +83,12 @@ def joint_tokens(orientations: SegmentOrientations, preset: Preset) -> np.ndarra
     if missing:
         raise KeyError(f"preset {preset.name!r} needs segment(s) the recording lacks: {', '.join(missing)}")
     tokens = np.empty((orientations.n_frames, preset.n_tokens, 3))
-    tokens[:, 0] = root_token(orientations.rotation("pelvis"), orientations.rate_hz)
-    # every joint and frame in one product: (F·J,) rotations, frame-major
     column = {s: i for i, s in enumerate(orientations.segments)}
-    children = orientations.quats[:, [column[child] for child, _ in preset.joints]].reshape(-1, 4)
-    parents = orientations.quats[:, [column[parent] for _, parent in preset.joints]].reshape(-1, 4)
-    relative = Rotation.from_quat(parents).inv() * Rotation.from_quat(children)
-    tokens[:, 1:] = relative.as_rotvec().reshape(orientations.n_frames, len(preset.joints), 3)
+    tokens[:, 0] = root_token(orientations.quats[:, column["pelvis"]], orientations.rate_hz)
+    # every joint and frame at once: (F, J, 4) -> (F, J, 3)
+    children = orientations.quats[:, [column[child] for child, _ in preset.joints]]
+    parents = orientations.quats[:, [column[parent] for _, parent in preset.joints]]
+    tokens[:, 1:] = quaternions.as_rotvec(quaternions.multiply(quaternions.inverse(parents), children))
     return tokens
 
 

@@ -18,6 +18,7 @@ import torch
 
 from aepm.weights import default_weights, load_model
 from fusion.figure import plot_fusion
+from fusion.thigh import ThighEstimator
 from fusion.thigh_training import load_thigh
 from fusion.variance import load_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
@@ -59,7 +60,7 @@ def main() -> int:
     torch.set_num_threads(1)  # one window per frame, as the daemon runs it
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
-    model, thigh = load_model(default_weights("full")), load_thigh(default_thigh_weights())
+    model, thigh = load_model(default_weights("full")), ThighEstimator(load_thigh(default_thigh_weights()))
     calibrations = load_calibrations(default_calibrations("full"))
     start_s = recording.motion.n_frames / recording.motion.rate_hz / 2 - GAP_S / 2
     cases = {

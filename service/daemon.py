@@ -34,7 +34,7 @@ from aepm.model import AEPM
 from aepm.serving import WindowEstimator
 from aepm.windows import MODEL_RATE_HZ
 from fusion.calibrated import SourceEstimate as RawEstimate
-from fusion.thigh import ThighRegressor
+from fusion.thigh import ThighEstimator, ThighRegressor
 from fusion.variance import SourceCalibrations
 from imu_pose.calibration import CalibrationError
 from imu_pose.presets import PRESETS
@@ -105,12 +105,13 @@ class Daemon:
         calibrations: SourceCalibrations | None = None,
     ) -> None:
         self.settings, self.model, self.thigh, self.calibrations = settings, model, thigh, calibrations
-        # A few windows a pass: intra-op threads only add synchronisation, and spin against the
-        # filters and Zenoh's threads on a small machine (several times slower on 2 cores).
+        # The models run in ONNX Runtime, one thread each; torch only exports them, here: one
+        # thread, so that no OpenMP team is left spinning against the filters and Zenoh's threads.
         torch.set_num_threads(1)
         self.preset = PRESETS[settings.sensors]
         self.any_device = settings.served == ["*"]
-        self.estimator = WindowEstimator(model)  # built once: new calibrations reuse it
+        self.estimator = WindowEstimator(model)  # built once: new calibrations reuse them
+        self.thigh_estimator = ThighEstimator(thigh) if thigh else None
         self.devices: dict[str, DeviceState] = {}
         self._lock = threading.Lock()  # the worker's state, against status queries
         self.counters: Counter[str] = Counter()  # of messages no device may own
@@ -204,9 +205,6 @@ class Daemon:
             log.warning(json.dumps({"event": "rejected", "device": name, "reason": reason, "detail": detail[:200]}))
 
     def _work(self) -> None:
-        # OpenMP's thread count is per thread: the setting made in __init__ does not reach this one,
-        # whose torch calls (the thigh estimator) would otherwise start a team that spins on a core.
-        torch.set_num_threads(1)
         while not self._inbox.closed:
             pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
             for item in self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS):
@@ -330,7 +328,9 @@ class Daemon:
             device.counters["calibrations_resumed"] += 1
             log.info(json.dumps({"event": "calibration_resumed", "device": device.name}))
         device.may_resume = False
-        device.pipeline = DevicePipeline(start, self.model, self.thigh, self.estimator, self.calibrations, kept)
+        device.pipeline = DevicePipeline(
+            start, self.model, self.thigh_estimator, self.estimator, self.calibrations, kept
+        )
         device.kept = device.pipeline if kept is not None else None
         device.last_estimate, device.heard_s, device.last_calibrating_t_s = None, {}, -float("inf")
         device.offsets, device.resyncing = SensorOffsets(config.imu_rate_hz), set()
@@ -371,7 +371,7 @@ class Daemon:
         against 25 for two; the hand-over and the interpreter lock cost more than the overlap gave.)"""
         samples, following = aepm_samples(self.estimator, [frame for _, _, frame in pending])
         thigh_windows = [frame.thigh_window for _, _, frame in pending if frame.thigh_window is not None]
-        thighs = iter(self.thigh.estimate_windows(np.stack(thigh_windows)) if self.thigh and thigh_windows else ())
+        thighs = iter(self.thigh_estimator.estimate_windows(np.stack(thigh_windows)) if thigh_windows else ())  # type: ignore[union-attr]
         for k, (device, pipeline, frame) in enumerate(pending):
             aepm = samples.get(k)
             thigh = None if frame.thigh_window is None else RawEstimate(*next(thighs))

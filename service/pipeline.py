@@ -38,7 +38,7 @@ from aepm.windows import MODEL_RATE_HZ, flexion_from_knee_token
 from fusion.calibrated import CalibratedFusion
 from fusion.calibrated import SourceEstimate as RawEstimate
 from fusion.kalman import FusionSettings
-from fusion.thigh import ThighRegressor, thigh_features
+from fusion.thigh import ThighEstimator, thigh_features
 from fusion.variance import SourceCalibrations
 from imu_pose.calibration import Calibration
 from imu_pose.canonical import SegmentOrientations
@@ -77,7 +77,7 @@ class DevicePipeline:
         self,
         settings: PipelineSettings,
         model: AEPM,
-        thigh: ThighRegressor | None = None,
+        thigh: ThighEstimator | None = None,
         estimator: WindowEstimator | None = None,
         calibrations: SourceCalibrations | None = None,
         calibration: Calibration | None = None,
@@ -200,7 +200,8 @@ class DevicePipeline:
         thigh_window = None
         if self.thigh is not None:
             if present["r_thigh"]:
-                self.thigh_window.append(thigh_features(orientations.rotation("r_thigh"), MODEL_RATE_HZ)[-1])
+                thigh_quats = orientations.quats[:, orientations.segments.index("r_thigh")]  # (2, 4)
+                self.thigh_window.append(thigh_features(thigh_quats, MODEL_RATE_HZ)[-1])
             else:
                 self.thigh_window.clear()
             if len(self.thigh_window) == self.thigh_window.maxlen:

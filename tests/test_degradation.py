@@ -13,6 +13,7 @@ from aepm.weights import default_weights, load_model
 from aepm.windows import track_from_file
 from fusion.kalman import FusionSettings
 from fusion.offline import FusedSeries, aepm_series, fuse_series, thigh_series
+from fusion.thigh import ThighEstimator
 from fusion.thigh_training import load_thigh
 from fusion.variance import load_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
@@ -36,7 +37,7 @@ def one_thread():
 @pytest.fixture(scope="module")
 def walk(data_root):
     recording, suit = walk_suit(data_root / "h36m/S5/walking_1.txt.xz", 1000)
-    parts = load_model(default_weights("full")), load_thigh(default_thigh_weights())
+    parts = load_model(default_weights("full")), ThighEstimator(load_thigh(default_thigh_weights()))
     return recording, suit, parts, load_calibrations(default_calibrations("full"))
 
 

@@ -102,18 +102,23 @@ def test_a_filter_settled_on_the_still_pose_holds_it(data_root):
         assert np.degrees(error.magnitude()).max() < 0.75, segment
 
 
-def test_one_streaming_frame_equals_the_batch_orientations(data_root):
+def test_segment_orientations_equal_scipys_products(data_root):
+    """The calibration's turns, applied on plain arrays (``imu_pose.quaternions``), against scipy."""
     recording = load_recording(data_root / "cmu_bvh/07_01.bvh.gz", "bvh")
     suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=3)
     calibration = run_front_end(suit.streams, suit.rate_hz, np.array([9.0])).calibration
     wxyz = {
         s: Rotation.random(5, random_state=i).as_quat()[:, [3, 0, 1, 2]] for i, s in enumerate(calibration.mounting)
     }
-    batch = calibration.segment_orientations(wxyz, 50.0)
-    for k in range(5):
-        frame = calibration.frame_quats(np.stack([wxyz[s][k] for s in calibration.mounting]))
-        relative = Rotation.from_quat(frame).inv() * Rotation.from_quat(batch.quats[k])
-        assert np.degrees(relative.magnitude()).max() < 1e-6
+    subset = {s: wxyz[s] for s in ("r_thigh", "pelvis")}  # any of the sensors, in any order
+    for given in (wxyz, subset):
+        orientations = calibration.segment_orientations(given, 50.0)
+        assert orientations.segments == tuple(s for s in calibration.mounting if s in given)
+        for index, segment in enumerate(orientations.segments):
+            sensor = Rotation.from_quat(given[segment][:, [1, 2, 3, 0]])
+            reference = calibration.canonical_to_enu.inv() * sensor * calibration.mounting[segment].inv()
+            relative = Rotation.from_quat(orientations.quats[:, index]).inv() * reference
+            assert np.degrees(relative.magnitude()).max() < 1e-9
 
 
 def test_streaming_front_end_fed_a_few_samples_at_a_time_equals_batch(data_root):

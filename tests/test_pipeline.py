@@ -11,6 +11,7 @@ from aepm.train import TrainSettings
 from aepm.windows import MODEL_RATE_HZ, track_from_imu
 from fusion.kalman import FusionSettings
 from fusion.offline import aepm_series, fuse_series, thigh_series
+from fusion.thigh import ThighEstimator
 from fusion.thigh_training import load_thigh
 from fusion.variance import load_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
@@ -56,7 +57,7 @@ def test_live_estimates_equal_offline_evaluation(data_root, temporal_span):
     thigh, calibrations = load_thigh(default_thigh_weights()), load_calibrations(default_calibrations("full"))
     thigh_raw = thigh_series(thigh, track, 25)
     fused = fuse_series(aepm_series(offline), thigh_raw, FusionSettings(), calibrations).fused
-    pipeline = DevicePipeline(PipelineSettings(preset="legs4"), model, thigh, calibrations=calibrations)
+    pipeline = DevicePipeline(PipelineSettings(preset="legs4"), model, ThighEstimator(thigh), calibrations=calibrations)
     estimates = [e for segment, batch in _batches(suit, 7) for e in pipeline.push(segment, batch)]
     first_offline_s = suit.motion_start_s + 24 / MODEL_RATE_HZ
     live = {round(e.t * MODEL_RATE_HZ): e for e in estimates}
@@ -95,7 +96,8 @@ def test_estimates_at_the_imu_rate_add_predictions_between_the_frames(data_root)
     model = _model("legs4")
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=1)
-    thigh, calibrations = load_thigh(default_thigh_weights()), load_calibrations(default_calibrations("full"))
+    thigh = ThighEstimator(load_thigh(default_thigh_weights()))
+    calibrations = load_calibrations(default_calibrations("full"))
     runs = {}
     for rate_hz in (50.0, 100.0):
         pipeline = DevicePipeline(PipelineSettings(preset="legs4", output_rate_hz=rate_hz), model, thigh,
