@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from imu_pose import quaternions
 from imu_pose.canonical import SegmentOrientations, segment_orientations
 from imu_pose.datasets import DatasetFile
 from imu_pose.front_end import run_front_end
@@ -50,8 +51,11 @@ def flexion_from_knee_token(knee: np.ndarray, preset: str) -> np.ndarray:
     Human3.6M file for ``paper``, else the Grood-Suntay X angle of the canonical rotation vector."""
     if preset == "paper":
         return -np.degrees(knee[..., 0])
-    flat = knee.reshape(-1, 3)
-    return Rotation.from_rotvec(flat).as_euler("XZY", degrees=True)[:, 0].reshape(knee.shape[:-1])
+    # R = Rx(flexion) Rz(b) Ry(c) gives R[1, 1] = cos(flexion) cos(b) and R[2, 1] = sin(flexion)
+    # cos(b), with |b| < 90 deg: scipy's as_euler("XZY")[0] without building a Rotation (the
+    # service's every frame; tested against scipy)
+    x, y, z, w = np.moveaxis(quaternions.from_rotvec(np.asarray(knee, dtype=np.float64)), -1, 0)
+    return np.degrees(np.arctan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + z * z)))
 
 
 def knee_euler_from_token(knee: np.ndarray, preset: str) -> np.ndarray:

@@ -12,6 +12,7 @@ The same class serves batch evaluation (feed the sources' time series) and the l
 """
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
@@ -81,8 +82,7 @@ class KneeFusion:
             # Nothing measures the knee: hold the angle rather than run off along the last rate
             # (over 5 s that reached 60 deg away); the variance grows all the same.
             self._kf.x[1, 0] = 0.0
-        self._kf.F = np.array([[1.0, dt], [0.0, 1.0]])
-        self._kf.Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=self.settings.acceleration_psd_deg2_s3)
+        self._kf.F, self._kf.Q = _transition(round(dt, 9), self.settings.acceleration_psd_deg2_s3)
         self._kf.predict()
         self._t_s = t_s
 
@@ -122,3 +122,12 @@ class KneeFusion:
         status = "ok" if len(fresh) == len(self.settings.sources) else ("degraded" if fresh else "no_input")
         var = min(float(self._kf.P[0, 0]), self.settings.max_var_deg2)
         return FusedEstimate(t_s, float(self._kf.x[0, 0]), var, status, fresh)
+
+
+@lru_cache(maxsize=64)
+def _transition(dt_s: float, acceleration_psd_deg2_s3: float) -> tuple[np.ndarray, np.ndarray]:
+    """F and Q of a step of ``dt_s`` (to the nanosecond): the frames' few steps, made once."""
+    transition = np.array([[1.0, dt_s], [0.0, 1.0]])
+    noise = Q_continuous_white_noise(dim=2, dt=dt_s, spectral_density=acceleration_psd_deg2_s3)
+    transition.flags.writeable = noise.flags.writeable = False  # shared by every filter
+    return transition, noise

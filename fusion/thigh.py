@@ -20,19 +20,18 @@ from torch import nn
 from aepm.serving import onnx_session
 from imu_pose import quaternions
 
-UP = np.array([0.0, 1.0, 0.0])
-
 
 def thigh_angles_rad(thigh_quats: np.ndarray) -> np.ndarray:
     """(F, 2) sagittal and frontal angle of the thigh's long axis, from (F, 4) [x, y, z, w]
-    orientations."""
-    axis = quaternions.apply(thigh_quats, np.array([0.0, -1.0, 0.0]))  # hip to knee
-    lateral = quaternions.apply(thigh_quats, np.array([1.0, 0.0, 0.0]))
-    forward = np.cross(lateral, UP)  # horizontal: left x up is forward
-    forward /= np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
-    sideways = np.cross(UP, forward)
-    sagittal = np.arctan2(np.sum(axis * forward, axis=1), -axis @ UP)
-    frontal = np.arcsin(np.clip(np.sum(axis * sideways, axis=1), -1.0, 1.0))
+    orientations (world +Y up)."""
+    matrix = quaternions.as_matrix(thigh_quats)  # (F, 3, 3)
+    axis = -matrix[:, :, 1]  # hip to knee: the segment's -Y
+    lateral_x, lateral_z = matrix[:, 0, 0], matrix[:, 2, 0]  # its +X, on the ground plane
+    # forward = lateral x up, horizontal, normalised; sideways = up x forward
+    norm = np.maximum(np.hypot(lateral_x, lateral_z), 1e-9)
+    forward_x, forward_z = -lateral_z / norm, lateral_x / norm
+    sagittal = np.arctan2(axis[:, 0] * forward_x + axis[:, 2] * forward_z, -axis[:, 1])
+    frontal = np.arcsin(np.clip(axis[:, 0] * forward_z - axis[:, 2] * forward_x, -1.0, 1.0))
     return np.column_stack([sagittal, frontal])
 
 

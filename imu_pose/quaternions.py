@@ -53,11 +53,15 @@ def about_y(angle_rad: np.ndarray) -> np.ndarray:
     return np.stack([zero, np.sin(half), zero, np.cos(half)], axis=-1)
 
 
-def apply(q: np.ndarray, vector: np.ndarray) -> np.ndarray:
-    """(..., 3) ``vector`` rotated by each ``q``, as ``Rotation.apply``."""
-    u, w = q[..., :3], q[..., 3:]
-    twice_cross = 2.0 * np.cross(u, vector)
-    return vector + w * twice_cross + np.cross(u, twice_cross)
+def as_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices, as ``Rotation.as_matrix``: column j is where axis j goes."""
+    x, y, z, w = (q[..., i] for i in range(4))
+    rows = [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, alpha: np.ndarray) -> np.ndarray:

@@ -237,9 +237,9 @@ class DevicePipeline:
             self._prefix = (frame.index + 1, following)
         aepm = None
         if samples is not None:
-            flexion = flexion_from_knee_token(samples, self.settings.preset)
-            mean = float(flexion_from_knee_token(samples.mean(axis=0, keepdims=True), self.settings.preset)[0])
-            aepm = RawEstimate(mean, max(float(flexion.std()), MIN_STD_DEG) ** 2)
+            # (N + 1, C): the samples and their mean token, whose flexion is the estimate's mean
+            flexion = flexion_from_knee_token(np.vstack([samples, samples.mean(axis=0)]), self.settings.preset)
+            aepm = RawEstimate(float(flexion[-1]), max(float(flexion[:-1].std()), MIN_STD_DEG) ** 2)
         if aepm is None and thigh is None and not self.publishing:
             return None
         self.publishing = True

@@ -223,6 +223,18 @@ def test_evaluation_scores_a_perfect_and_a_wrong_estimate():
     assert 0 <= scores.coverage_1sigma <= scores.coverage_2sigma <= 1
 
 
+def test_flexion_of_knee_tokens_equals_scipys_grood_suntay_angle():
+    from scipy.spatial.transform import Rotation
+
+    from aepm.windows import flexion_from_knee_token
+
+    tokens = Rotation.random(300, random_state=5).as_rotvec().reshape(30, 10, 3)  # (windows, samples, 3)
+    tokens[0, :3] = [[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0], [2.0, 0.1, -0.2]]
+    reference = Rotation.from_rotvec(tokens.reshape(-1, 3)).as_euler("XZY", degrees=True)[:, 0].reshape(30, 10)
+    np.testing.assert_allclose(flexion_from_knee_token(tokens, "full"), reference, atol=1e-9)
+    np.testing.assert_allclose(flexion_from_knee_token(tokens.astype(np.float32), "full"), reference, atol=1e-4)
+
+
 def test_canonical_preset_tracks(data_root):
     from aepm.windows import flexion_from_knee_token, track_from_file
     from imu_pose.datasets import describe

@@ -55,12 +55,10 @@ def test_turns_about_y_equal_scipys(angle_rad: float):
     _same_rotation(quaternions.about_y(angles), Rotation.from_euler("y", angles[:, None]).as_quat())
 
 
-def test_rotated_vectors_and_slerp_equal_scipys():
+def test_matrices_and_slerp_equal_scipys():
     rotations = _rotations(64, 4)
-    vectors = np.random.default_rng(4).normal(size=(len(rotations), 3))
-    np.testing.assert_allclose(quaternions.apply(rotations.as_quat(), vectors), rotations.apply(vectors), atol=1e-12)
-    down = np.array([0.0, -1.0, 0.0])  # one vector, every rotation: as the thigh's long axis
-    np.testing.assert_allclose(quaternions.apply(rotations.as_quat(), down), rotations.apply(down), atol=1e-12)
+    np.testing.assert_allclose(quaternions.as_matrix(rotations.as_quat()), rotations.as_matrix(), atol=1e-12)
+    assert quaternions.as_matrix(rotations.as_quat()[:60].reshape(5, 12, 4)).shape == (5, 12, 3, 3)
     q0, q1 = _rotations(64, 5), _rotations(64, 6)
     alpha = np.random.default_rng(6).uniform(0.0, 1.0, len(q0))
     reference = q0 * Rotation.from_rotvec((q0.inv() * q1).as_rotvec() * alpha[:, None])
