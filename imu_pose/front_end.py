@@ -54,7 +54,8 @@ class _SensorTrack:
     def run(self, t_s: np.ndarray, gyr: np.ndarray, acc: np.ndarray, mag: np.ndarray | None) -> None:
         # A gap may fall inside a batch too (a sensor that buffers across a dropout): the filter,
         # which assumes the nominal sample period, must not integrate across it.
-        bounds = [0, *(np.flatnonzero(np.diff(t_s) > GAP_S) + 1).tolist(), len(t_s)]
+        within = t_s[-1] - t_s[0] <= GAP_S  # so short a batch has no gap inside (a live message's)
+        bounds = [0, len(t_s)] if within else [0, *(np.flatnonzero(np.diff(t_s) > GAP_S) + 1).tolist(), len(t_s)]
         for start, end in pairwise(bounds):
             part = slice(start, end)
             if not self.times or t_s[start] - self.last_t_s > GAP_S:  # a gap, or a cold start
@@ -99,21 +100,26 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray
     intervals that bracket the grid are interpolated, for all sensors at once, with ``Slerp``'s
     arithmetic (``q0 · exp(α log(q0⁻¹ q1))``) on plain arrays (``imu_pose.quaternions``).
     """
-    first, second, alpha = [], [], []
-    for track in tracks:
-        times, wxyz = track.output()
-        t = np.minimum(np.maximum(grid_s, times[0]), times[-1])  # np.clip, without its overhead per call
-        if len(times) == 1:  # one sample so far, or none (the identity: a segment not yet present)
-            index = np.zeros(len(t), int)
-            first.append(wxyz[index]), second.append(wxyz[index]), alpha.append(np.zeros(len(t)))
-            continue
-        index = np.minimum(np.maximum(np.searchsorted(times, t) - 1, 0), len(times) - 2)  # as Slerp: [t_i, t_i+1)
-        first.append(wxyz[index]), second.append(wxyz[index + 1])
-        alpha.append((t - times[index]) / (times[index + 1] - times[index]))
-    # each (F, S, 4) [x, y, z, w], and (F, S) fractions
-    q0 = np.stack(first, axis=1)[..., [1, 2, 3, 0]]
-    q1 = np.stack(second, axis=1)[..., [1, 2, 3, 0]]
-    return quaternions.slerp(q0, q1, np.stack(alpha, axis=1))[..., [3, 0, 1, 2]]
+    outputs = [track.output() for track in tracks]
+    counts = np.array([len(times) for times, _ in outputs])
+    if np.all(counts == counts[0]):  # live, the sensors keep as many samples each: no padding
+        times, wxyz = np.stack([t for t, _ in outputs]), np.stack([q for _, q in outputs])
+    else:  # (S, N) and (S, N, 4), each track padded past its last sample
+        times, wxyz = np.full((len(tracks), counts.max()), np.inf), np.empty((len(tracks), counts.max(), 4))
+        for i, (t, q) in enumerate(outputs):
+            times[i, : len(t)], wxyz[i, : len(t)], wxyz[i, len(t) :] = t, q, q[-1]
+    rows, last = np.arange(len(tracks))[:, None], counts[:, None] - 1
+    t = np.minimum(np.maximum(grid_s, times[:, :1]), times[rows, last])  # (S, F), clipped to each track
+    # as Slerp: the interval [t_i, t_i+1) (np.searchsorted's index - 1), within the samples; a
+    # track of one sample (or none: the identity at no time, a segment not yet present) holds it
+    index = np.minimum(np.maximum(np.sum(times[:, None, :] < t[:, :, None], axis=2) - 1, 0), np.maximum(last - 1, 0))
+    after = np.minimum(index + 1, last)
+    t0, t1 = times[rows, index], times[rows, after]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        alpha = np.where(t1 > t0, (t - t0) / (t1 - t0), 0.0)
+    # (S, F, 4) [x, y, z, w] -> (F, S, 4) [w, x, y, z]
+    q0, q1 = wxyz[rows, index][..., [1, 2, 3, 0]], wxyz[rows, after][..., [1, 2, 3, 0]]
+    return quaternions.slerp(q0, q1, alpha)[..., [3, 0, 1, 2]].transpose(1, 0, 2)
 
 
 class StreamingFrontEnd:

@@ -167,14 +167,16 @@ def test_slerp_of_the_tracks_equals_scipys_slerp():
     """The vectorised interpolation of the live path against scipy's ``Slerp``, the reference."""
     rng = np.random.default_rng(3)
     tracks = []
-    for n in (1, 2, 40):
+    for n in (1, 2, 40, 0):  # tracks of unequal lengths are padded; one without samples is the identity
         track = _SensorTrack("pelvis", 100.0, False, OrientationSettings())
-        times = np.sort(rng.uniform(0.0, 1.0, n))
-        track.times, track.wxyz = [times], [Rotation.random(n, random_state=n).as_quat()[:, [3, 0, 1, 2]]]
+        if n:
+            times = np.sort(rng.uniform(0.0, 1.0, n))
+            track.times, track.wxyz = [times], [Rotation.random(n, random_state=n).as_quat()[:, [3, 0, 1, 2]]]
         tracks.append(track)
     grid_s = np.concatenate([np.linspace(-0.1, 1.1, 50), tracks[2].times[0][[0, 5, -1]]])
     mine = slerp_tracks(tracks, grid_s)
-    for index, track in enumerate(tracks):
+    np.testing.assert_allclose(mine[:, 3], np.tile([1.0, 0.0, 0.0, 0.0], (len(grid_s), 1)))
+    for index, track in enumerate(tracks[:3]):
         times, wxyz = track.times[0], track.wxyz[0]
         if len(times) == 1:
             reference = np.repeat(wxyz, len(grid_s), axis=0)
