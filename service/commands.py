@@ -1,6 +1,7 @@
 """The service's commands: ``serve`` (the daemon), ``replay`` (a synthetic suit) and ``listen``."""
 
 import argparse
+import gc
 import json
 import logging
 import signal
@@ -62,6 +63,10 @@ def run_serve(args: argparse.Namespace) -> int:
         ))  # fmt: skip
     stop = _stop_on_signals()
     daemon = Daemon(settings, model, thigh, calibrations)
+    # What exists now (the models, the libraries, Zenoh's session) lives as long as the process:
+    # out of the collector's sight, no full collection of it (0.1 s of some 240,000 objects) can
+    # stall the worker in mid-frame.
+    gc.freeze()
     try:
         _wait(stop)
     finally:
