@@ -205,6 +205,9 @@ class Daemon:
             log.warning(json.dumps({"event": "rejected", "device": name, "reason": reason, "detail": detail[:200]}))
 
     def _work(self) -> None:
+        # Both models run in ONNX Runtime, but torch's thread count is per OpenMP thread: should a
+        # torch call reach this thread, one thread, not a team spinning on a core (it once took 73 %).
+        torch.set_num_threads(1)
         while not self._inbox.closed:
             pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
             for item in self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS):
