@@ -52,7 +52,9 @@ class TrainSettings:
     max_epochs: int = 24
     windows_per_epoch: int = 32768
     stage_two_epoch: int = 12  # first epoch of best-of-N
-    patience: int = 8  # epochs without a better validation RMSE before stopping
+    # epochs without a better validation RMSE before stopping; once stage two has begun, only its
+    # epochs count as best (best.pt is always a best-of-N model), and stage two always runs
+    patience: int = 8
     knee_weight: float = 8.0
     last_frame_weight: float = 4.0
     n_heads: int = 2
@@ -222,7 +224,9 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         epoch = state["epoch"]
         if epochs_this_session is not None and epoch - first_epoch >= epochs_this_session:
             break
-        if epoch - state["best_epoch"] > settings.patience and state["best_epoch"] >= 0:
+        # no early stop before a best-of-N epoch is kept (while one is to come): see below
+        stage_two_ahead = state["best_epoch"] < settings.stage_two_epoch < settings.max_epochs
+        if epoch - state["best_epoch"] > settings.patience and state["best_epoch"] >= 0 and not stage_two_ahead:
             break
         if settings.max_minutes and (time.perf_counter() - session_start) / 60 > settings.max_minutes:
             print(f"stopping after {settings.max_minutes} min; run again to resume", file=sys.stderr)
@@ -263,7 +267,10 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         train_s = time.perf_counter() - epoch_start
         kept = model if averaged is None else averaged.module  # the weights validated and shipped
         rmse = validation_rmse_deg(kept, validation, validation_starts, settings.preset)
-        if rmse < state["best_rmse_deg"]:
+        # What ships must be a best-of-N model, whose samples spread (stage one's collapse onto
+        # the mean: no variance); from stage two on, a stage-one best no longer counts.
+        stage_one_best = best_of_n and state["best_epoch"] < settings.stage_two_epoch
+        if rmse < state["best_rmse_deg"] or stage_one_best:
             state["best_rmse_deg"], state["best_epoch"] = rmse, epoch
             _save_atomic({"config": config.as_dict(), "model": kept.state_dict()}, run_dir / "best.pt")
         state["epoch"] = epoch + 1

@@ -183,6 +183,7 @@ def test_training_resumes_exactly_and_learns(tmp_path, ema_decay, sequences):
     assert len(log) == 3 and log[1]["train_loss"] < log[0]["train_loss"]  # stage one learns
     model = load_model(tmp_path / "straight" / "best.pt")
     assert model.config.knee_index == 2 and model.config.causal
+    assert straight["best_epoch"] == 2  # the one best-of-N epoch, whatever stage one's validation gave
     assert model.config.temporal_span == sequences.get("temporal_span", 0)
     saved = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
     assert ("averaged" in saved) == bool(ema_decay)
