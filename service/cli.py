@@ -112,13 +112,13 @@ def _evaluate(args: argparse.Namespace) -> int:
     weights = args.weights or default_weights(args.sensors)
     model = load_model(weights)
     calibration_path, calibrations = None, None
+    thigh_path = args.thigh_weights or default_thigh_weights()
     if args.variance == "calibrated" and args.sensors != "paper":
-        calibration_path, calibrations = calibrations_for(args.sensors, args.calibration)
+        calibration_path, calibrations = calibrations_for(weights, thigh_path, args.calibration)
         if calibrations is None:
-            print(f"kneestream: no variance calibration for {args.sensors}: the sources' own variances",
+            print(f"kneestream: no variance calibration fitted for {Path(weights).name}: the sources' own variances",
                   file=sys.stderr)  # fmt: skip
     calibrations = calibrations or SourceCalibrations()
-    thigh_path = args.thigh_weights or default_thigh_weights()
     thigh = load_thigh(thigh_path) if args.estimator != "aepm" or calibration_path else None
     results, figures, nis = {}, args.figures or args.report.with_suffix(""), []
     figures.mkdir(parents=True, exist_ok=True)

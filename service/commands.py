@@ -53,13 +53,15 @@ def run_serve(args: argparse.Namespace) -> int:
         mode=args.mode, listen=args.listen, connect=args.connect, state_dir=args.state_dir,
         output_rate=args.output_rate,
     )  # fmt: skip
-    model = load_model(settings.weights or default_weights(settings.sensors))
-    thigh = load_thigh(settings.thigh_weights or default_thigh_weights()) if settings.thigh else None
+    weights = settings.weights or default_weights(settings.sensors)
+    thigh_weights = settings.thigh_weights or default_thigh_weights()
+    model = load_model(weights)
+    thigh = load_thigh(thigh_weights) if settings.thigh else None
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    _, calibrations = calibrations_for(settings.sensors, settings.variance_calibration)
+    _, calibrations = calibrations_for(weights, thigh_weights, settings.variance_calibration)
     if calibrations is None:
         logging.getLogger("kneestream.serve").warning(json.dumps(
-            {"event": "no_variance_calibration", "sensors": settings.sensors, "variances": "each source's own"}
+            {"event": "no_variance_calibration", "weights": Path(weights).name, "variances": "each source's own"}
         ))  # fmt: skip
     stop = _stop_on_signals()
     daemon = Daemon(settings, model, thigh, calibrations)

@@ -43,7 +43,8 @@ def _fit_variance(args: argparse.Namespace) -> int:
     out = args.out or default_calibrations(args.sensors)
     record = {
         "command": f"kneestream fit-variance --sensors {args.sensors} --split {args.split} --noise {args.noise} "
-                   f"--seed {args.seed}",
+                   f"--seed {args.seed}" + (f" --weights {args.weights}" if args.weights else "")
+                   + (f" --out {out}" if args.out else ""),
         "split": args.split, "inputs": ["angles", "imu"],
         "aepm_weights": {"path": Path(aepm_path).name, "sha256": sha256(aepm_path)},
         "thigh_weights": {"path": Path(thigh_path).name, "sha256": sha256(thigh_path)},

@@ -61,3 +61,24 @@ def test_calibrated_fusion_publishes_calibrated_variances():
     both = fusion.step(0.02, SourceEstimate(30.0, 1.0), SourceEstimate(36.0, 25.0))
     assert both.disagreement_deg2 == pytest.approx(36.0)
     assert both.aepm.var_deg2 == pytest.approx(10.0 * 37.0**0.5) and both.fused.status == "ok"
+
+
+def test_a_variance_calibration_serves_only_the_weights_it_was_fitted_for(tmp_path):
+    """A spread's calibration is one model's: the shipped `full` AEPM gets its own, another model
+    none (its sources keep their own variances), and a file named for other weights is refused."""
+    from aepm.weights import default_weights
+    from fusion.weights import calibrations_for, default_calibrations, default_thigh_weights
+
+    shipped, thigh = default_weights("full"), default_thigh_weights()
+    path, calibrations = calibrations_for(shipped, thigh)
+    assert path == default_calibrations("full") and calibrations is not None
+    other = tmp_path / "other.pt"
+    other.write_bytes(shipped.read_bytes() + b"\0")  # any other file: other weights
+    assert calibrations_for(other, thigh) == (None, None)
+    with pytest.raises(ValueError, match="fitted for other AEPM or thigh weights"):
+        calibrations_for(other, thigh, default_calibrations("full"))
+    with pytest.raises(ValueError, match="no such variance calibration"):
+        calibrations_for(shipped, thigh, tmp_path / "missing.json")
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(ValueError, match="not a variance calibration"):
+        calibrations_for(shipped, thigh, tmp_path / "bad.json")
