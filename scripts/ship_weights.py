@@ -1,6 +1,9 @@
 """Ship a trained run as ``aepm/weights/<preset>.pt`` with its card ``<preset>.json``.
 
-    python scripts/ship_weights.py RUN_DIR PRESET REPORT.json
+    python scripts/ship_weights.py RUN_DIR PRESET REPORT.json [NAME]
+
+NAME (default: the preset) ships another model of the preset beside it, as ``NAME.pt``: the
+streaming ``full-stream`` (a span model) beside the window model ``full``.
 
 REPORT.json must be ``kneestream evaluate`` of RUN_DIR/best.pt on Human3.6M S5; the weights file is
 that file's copy (the model config and state dict only: tensors, loadable with
@@ -19,10 +22,11 @@ from aepm.weights import WEIGHTS_DIR, sha256
 
 
 def main() -> int:
-    if len(sys.argv) != 4:
+    if len(sys.argv) not in (4, 5):
         print(__doc__, file=sys.stderr)
         return 2
     run_dir, preset, report_path = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3])
+    name = sys.argv[4] if len(sys.argv) == 5 else preset
     best = torch.load(run_dir / "best.pt", weights_only=True)
     checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     report = json.loads(report_path.read_text())
@@ -37,12 +41,13 @@ def main() -> int:
         print("the report was made with other weights: evaluate the run's best.pt first", file=sys.stderr)
         return 2
     WEIGHTS_DIR.mkdir(exist_ok=True)
-    weights_path = WEIGHTS_DIR / f"{preset}.pt"
+    weights_path = WEIGHTS_DIR / f"{name}.pt"
     shutil.copyfile(run_dir / "best.pt", weights_path)
     flags = {k: v for k, v in settings.items() if k not in ("data_root", "threads", "max_minutes")}
     metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     card = {
         "preset": preset,
+        "name": name,
         "command": f"kneestream train --sensors {preset} --seed {settings['seed']} (settings below; "
         "resumed across sessions with the same command)",
         "settings": flags,
@@ -56,7 +61,8 @@ def main() -> int:
         "final_training_windows_per_s": metrics[-1]["windows_per_s"],
         "evaluation": {
             "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {preset} "
-            "--report REPORT.json",
+            + ("" if name == preset else f"--weights aepm/weights/{name}.pt ")
+            + "--report REPORT.json",
             "overall": report["overall"],
             "categories": report["categories"],
         },

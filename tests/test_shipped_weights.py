@@ -13,12 +13,13 @@ from fusion.weights import WEIGHTS_DIR as FUSION_WEIGHTS
 from imu_pose.datasets import describe
 
 
-@pytest.mark.parametrize("preset", ["paper", "full", "sparse8", "legs4"])
-def test_shipped_model_matches_its_card(data_root, preset):
-    weights = WEIGHTS_DIR / f"{preset}.pt"
+@pytest.mark.parametrize("name", ["paper", "full", "sparse8", "legs4", "full-stream"])
+def test_shipped_model_matches_its_card(data_root, name):
+    weights = WEIGHTS_DIR / f"{name}.pt"
     if not weights.exists():
-        pytest.skip(f"no shipped {preset} model yet")
+        pytest.skip(f"no shipped {name} model yet")
     card = json.loads(weights.with_suffix(".json").read_text())
+    preset = card["preset"]
     assert card["sha256"] == sha256(weights)
     assert weights.stat().st_size < 2_000_000
     model = load_model(weights)
