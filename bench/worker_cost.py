@@ -13,6 +13,7 @@ per frame and the critical path: from the message that completes a frame to its 
 import argparse
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -84,7 +85,8 @@ def main() -> None:
     for message in messages[warm:]:
         push(message)
     per_frame_ms = 1e3 / len(critical)
-    print(f"{weights}: {len(critical)} frames, {(time.perf_counter() - started) * per_frame_ms:.2f} ms per frame")
+    total_ms = (time.perf_counter() - started) * per_frame_ms
+    print(f"{Path(weights).name}: {len(critical)} frames, {total_ms:.2f} ms per frame")
     for stage, seconds in spent.items():
         print(f"  {stage:22s} {seconds * per_frame_ms:.3f} ms")
     print(f"critical path: median {np.median(critical) * 1e3:.2f} ms, p99 {np.percentile(critical, 99) * 1e3:.2f} ms")
