@@ -40,7 +40,7 @@ def calibrations_for(
     return None, None
 
 
-def _fitted_for(path: Path) -> tuple[str, str] | None:
+def _fitted_for(path: Path) -> tuple[str, str]:
     """The sha256 of the AEPM and thigh weights a calibration file was fitted with."""
     try:
         fitted = json.loads(Path(path).read_text())
