@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imu_pose.datasets import default_data_root
+from imu_pose.datasets import require_data_root
 from imu_pose.front_end import run_front_end
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationFilter
@@ -26,8 +26,9 @@ from imu_pose.synthetic import synthesize
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=default_data_root())
+    parser.add_argument("--data", type=Path, help="default: the shared data")
     args = parser.parse_args()
+    args.data = args.data or require_data_root()
     recording = load_recording(args.data / "h36m/S5/walking_1.txt.xz", "h36m")
     segments = PRESETS["full"].segments
     suit = synthesize(recording, segments, noise=NOISE_PROFILES["mems"], seed=0)

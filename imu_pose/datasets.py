@@ -88,3 +88,12 @@ def default_data_root() -> Path | None:
         if candidate and Path(candidate).is_dir():
             return Path(candidate)
     return None
+
+
+def require_data_root() -> Path:
+    """``default_data_root()``, or exit with one line saying where the data is looked for (the
+    benches and scripts that read the shared recordings)."""
+    root = default_data_root()
+    if root is None:
+        raise SystemExit("no shared data: set KNEESTREAM_DATA or put shared/data beside the repository")
+    return root

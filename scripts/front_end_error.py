@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from aepm.windows import track_from_file, track_from_imu
-from imu_pose.datasets import default_data_root, describe
+from imu_pose.datasets import describe, require_data_root
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
 
@@ -27,7 +27,7 @@ def main() -> None:
     parser.add_argument("--noise", default="mems", choices=tuple(NOISE_PROFILES))
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    root = default_data_root()
+    root = require_data_root()
     files = args.files or [
         *sorted((root / "h36m/S5").glob("*.txt.xz")),
         *sorted((root / "cmu_bvh").glob("03_*.bvh.gz")),
