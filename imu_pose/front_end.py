@@ -112,7 +112,9 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray
     t = np.minimum(np.maximum(grid_s, times[:, :1]), times[rows, last])  # (S, F), clipped to each track
     # as Slerp: the interval [t_i, t_i+1) (np.searchsorted's index - 1), within the samples; a
     # track of one sample (or none: the identity at no time, a segment not yet present) holds it
-    index = np.minimum(np.maximum(np.sum(times[:, None, :] < t[:, :, None], axis=2) - 1, 0), np.maximum(last - 1, 0))
+    # (a search per track: a whole recording's grid against its samples is too large to compare all)
+    before = np.stack([np.searchsorted(track_times, track_t) for track_times, track_t in zip(times, t, strict=True)])
+    index = np.minimum(np.maximum(before - 1, 0), np.maximum(last - 1, 0))
     after = np.minimum(index + 1, last)
     t0, t1 = times[rows, index], times[rows, after]
     with np.errstate(invalid="ignore", divide="ignore"):
