@@ -10,12 +10,13 @@ calibration to segment orientations, median time.
 
 import argparse
 import statistics
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from imu_pose.datasets import require_data_root
+from imu_pose.datasets import NO_SHARED_DATA, default_data_root
 from imu_pose.front_end import run_front_end
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationFilter
@@ -28,7 +29,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, help="default: the shared data")
     args = parser.parse_args()
-    args.data = args.data or require_data_root()
+    args.data = args.data or default_data_root() or sys.exit(NO_SHARED_DATA)
     recording = load_recording(args.data / "h36m/S5/walking_1.txt.xz", "h36m")
     segments = PRESETS["full"].segments
     suit = synthesize(recording, segments, noise=NOISE_PROFILES["mems"], seed=0)

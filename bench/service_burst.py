@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from aepm.weights import default_weights, load_model
-from imu_pose.datasets import require_data_root
+from imu_pose.datasets import NO_SHARED_DATA, default_data_root
 from service.daemon import Daemon
 from service.settings import load_settings
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
@@ -125,7 +125,7 @@ def main() -> None:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
-    r = burst(require_data_root(), endpoint, args.max_queued)
+    r = burst(default_data_root() or sys.exit(NO_SHARED_DATA), endpoint, args.max_queued)
     counters = r["status"]["counters"]
     print(f"sent {r['sent']} messages in 10 s ({r['rate_per_s']:.0f}/s; nominal 240/s), inbox bound {args.max_queued}")
     print(f"accepted {counters.get('accepted', 0)}, dropped oldest-first {counters.get('dropped_overload', 0)}, "

@@ -29,7 +29,7 @@ import time
 import numpy as np
 import zenoh
 
-from imu_pose.datasets import require_data_root
+from imu_pose.datasets import NO_SHARED_DATA, default_data_root
 from service.replay import replay_messages
 from service.scenario import walk_suit
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
@@ -52,7 +52,7 @@ def _free_endpoint() -> str:
 
 def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool, n_daemons: int = 1,
         weights: str | None = None) -> dict:  # fmt: skip
-    recording, suit = walk_suit(require_data_root() / "h36m/S5/walking_1.txt.xz", round(motion_s * 50))  # 50 Hz mocap
+    recording, suit = walk_suit(default_data_root() / "h36m/S5/walking_1.txt.xz", round(motion_s * 50))  # 50 Hz mocap
     devices = [f"bench{k}" for k in range(n_devices)]
     messages = sorted((m for d in devices for m in replay_messages(d, suit, recording, samples_per_message)
                        if "/imu/" in m.key), key=lambda m: m.t_s)  # fmt: skip
@@ -132,7 +132,8 @@ def main() -> None:
     parser.add_argument("--daemons", type=int, default=1, help="daemons sharing the devices (one per core)")
     parser.add_argument("--weights", help="the daemons' AEPM (default: the shipped full model)")
     args = parser.parse_args()
-    require_data_root()  # before any output: one line if the recordings are not here
+    if default_data_root() is None:  # before any output
+        sys.exit(NO_SHARED_DATA)
     counts = [int(c) for c in args.devices.split(",")]
     runs = [(n, False) for n in counts] + ([] if args.no_router or counts != [1] else [(1, True)])
     print(f"{args.daemons} daemon(s), {args.samples_per_message} samples per message")

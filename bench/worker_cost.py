@@ -11,6 +11,7 @@ per frame and the critical path: from the message that completes a frame to its 
 """
 
 import argparse
+import sys
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -24,7 +25,7 @@ from fusion.calibrated import SourceEstimate
 from fusion.thigh import ThighEstimator
 from fusion.thigh_training import load_thigh
 from fusion.weights import calibrations_for, default_thigh_weights
-from imu_pose.datasets import require_data_root
+from imu_pose.datasets import NO_SHARED_DATA, default_data_root
 from service.messages import parse_imu_batch
 from service.pipeline import DevicePipeline, PipelineSettings, aepm_samples, prefixes_wanted
 from service.replay import ReplayMessage, replay_messages
@@ -40,7 +41,8 @@ def main() -> None:
     weights, thigh_weights = args.weights or default_weights("full"), default_thigh_weights()
     model, thigh = load_model(weights), ThighEstimator(load_thigh(thigh_weights))
     estimator = WindowEstimator(model)
-    recording, suit = walk_suit(require_data_root() / "h36m/S5/walking_1.txt.xz", round(args.seconds * 50))
+    root = default_data_root() or sys.exit(NO_SHARED_DATA)
+    recording, suit = walk_suit(root / "h36m/S5/walking_1.txt.xz", round(args.seconds * 50))
     messages = [m for m in replay_messages("bench", suit, recording, 2) if "/imu/" in m.key]
     first = parse_imu_batch(messages[0].payload.encode())
     settings = PipelineSettings("full", suit.rate_hz, round(first.t[0] * suit.rate_hz) / suit.rate_hz)

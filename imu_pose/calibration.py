@@ -59,10 +59,10 @@ class Calibration:
     def segment_orientations(self, sensor_wxyz: dict[str, np.ndarray], rate_hz: float) -> SegmentOrientations:
         """Segment orientations (canonical frame) from filter outputs sampled together: per frame
         and sensor ``C⁻¹ · S · M⁻¹`` (C the canonical frame in ENU, S the sensor, M its mounting)."""
+        columns = [i for i, s in enumerate(self.mounting) if s in sensor_wxyz]  # the sensors given, in order
         segments = tuple(s for s in self.mounting if s in sensor_wxyz)
         wxyz = np.stack([sensor_wxyz[s] for s in segments], axis=1)  # (F, S, 4)
         to_canonical, mounts_inverse = self._turns
-        columns = [list(self.mounting).index(s) for s in segments]
         sensors = wxyz[..., [1, 2, 3, 0]]  # scipy's order
         quats = quaternions.multiply(quaternions.multiply(to_canonical, sensors), mounts_inverse[columns])
         return SegmentOrientations(rate_hz, segments, quats)

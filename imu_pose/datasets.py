@@ -90,10 +90,14 @@ def default_data_root() -> Path | None:
     return None
 
 
-def require_data_root() -> Path:
-    """``default_data_root()``, or exit with one line saying where the data is looked for (the
-    benches and scripts that read the shared recordings)."""
-    root = default_data_root()
+NO_SHARED_DATA = (
+    "no shared data folder found: pass --data DIR, set KNEESTREAM_DATA or put shared/data beside the repository"
+)
+
+
+def require_data_root(given: str | Path | None = None) -> Path:
+    """``given``, else ``default_data_root()``; ValueError with one line when there is none."""
+    root = given or default_data_root()
     if root is None:
-        raise SystemExit("no shared data: set KNEESTREAM_DATA or put shared/data beside the repository")
-    return root
+        raise ValueError(NO_SHARED_DATA)
+    return Path(root)

@@ -10,6 +10,7 @@ the fault ended), and the RMSE of the estimates from 3 s after that against a cl
 """
 
 import argparse
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -21,7 +22,7 @@ from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
 from fusion.variance import load_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
-from imu_pose.datasets import require_data_root
+from imu_pose.datasets import NO_SHARED_DATA, default_data_root
 from service.loopback import AS_FAST_AS_POSSIBLE, LoopbackDaemon, free_endpoint
 from service.messages import KneeEstimate
 from service.replay import ReplayMessage, replay_messages, retimed
@@ -53,7 +54,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, help="default: the shared data")
     args = parser.parse_args()
-    args.data = args.data or require_data_root()
+    args.data = args.data or default_data_root() or sys.exit(NO_SHARED_DATA)
     torch.set_num_threads(1)
     recording, suit = walk_suit(args.data / "h36m/S5/walking_1.txt.xz", 1000)
     messages = [m for m in replay_messages("fault", suit, recording, 5) if "/imu/" in m.key]

@@ -9,13 +9,14 @@ Default recordings: Human3.6M S5 and CMU subjects 3 and 6 (cmu_bvh/03_*, 06_*).
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from aepm.windows import track_from_file, track_from_imu
-from imu_pose.datasets import describe, require_data_root
+from imu_pose.datasets import NO_SHARED_DATA, default_data_root, describe
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
 
@@ -27,7 +28,7 @@ def main() -> None:
     parser.add_argument("--noise", default="mems", choices=tuple(NOISE_PROFILES))
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    root = require_data_root()
+    root = default_data_root() or sys.exit(NO_SHARED_DATA)
     files = args.files or [
         *sorted((root / "h36m/S5").glob("*.txt.xz")),
         *sorted((root / "cmu_bvh").glob("03_*.bvh.gz")),

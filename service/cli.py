@@ -26,7 +26,7 @@ from fusion.variance import SourceCalibrations
 from fusion.weights import calibrations_for, default_thigh_weights
 from imu_pose.broad import benchmark
 from imu_pose.broad import table as orientation_table
-from imu_pose.datasets import default_data_root, describe
+from imu_pose.datasets import describe, require_data_root
 from imu_pose.errors import MotionFileError
 from imu_pose.inspection import summarise
 from imu_pose.noise import NOISE_PROFILES
@@ -57,9 +57,7 @@ def _inspect(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    data_root = args.data or default_data_root()
-    if data_root is None:
-        raise ValueError("no shared data folder found; pass --data DIR")
+    data_root = require_data_root(args.data)
     if not 0.0 <= args.ema < 1.0:
         raise ValueError(f"--ema is a decay per step, at least 0 and below 1, not {args.ema}")
     if not 0.0 <= args.mirror <= 1.0:

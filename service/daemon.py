@@ -374,7 +374,8 @@ class Daemon:
         against 25 for two; the hand-over and the interpreter lock cost more than the overlap gave.)"""
         samples, following = aepm_samples(self.estimator, [frame for _, _, frame in pending])
         thigh_windows = [frame.thigh_window for _, _, frame in pending if frame.thigh_window is not None]
-        thighs = iter(self.thigh_estimator.estimate_windows(np.stack(thigh_windows)) if thigh_windows else ())  # type: ignore[union-attr]
+        thighs = iter(self.thigh_estimator.estimate_windows(np.stack(thigh_windows))
+                      if self.thigh_estimator and thigh_windows else ())  # fmt: skip
         for k, (device, pipeline, frame) in enumerate(pending):
             aepm = samples.get(k)
             thigh = None if frame.thigh_window is None else RawEstimate(*next(thighs))

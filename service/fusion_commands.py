@@ -11,17 +11,14 @@ from fusion.fit_variance import collect_held_out, fit_from_series
 from fusion.thigh_training import ThighTrainSettings, load_thigh, train_thigh
 from fusion.variance import save_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
-from imu_pose.datasets import default_data_root
+from imu_pose.datasets import require_data_root
 from imu_pose.noise import NOISE_PROFILES
 
 _THIGH_DEFAULTS = ThighTrainSettings()
 
 
 def _data_root(args: argparse.Namespace) -> Path:
-    root = args.data or default_data_root()
-    if root is None:
-        raise ValueError("no shared data folder found; pass --data DIR")
-    return Path(root)
+    return require_data_root(args.data)
 
 
 def _train_thigh(args: argparse.Namespace) -> int:
