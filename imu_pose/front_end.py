@@ -23,6 +23,12 @@ from imu_pose.synthetic import SensorStream
 # A longer silence than this between a sensor's samples makes its filter restart (its orientation
 # is stale) and its segment count as absent until it has samples on both sides of a frame again.
 GAP_S = 0.1
+# A frame time this close to a sensor's sample (in sample periods) takes that sample's orientation.
+# Frames fall on the sample grid, and time stamps jitter around it: without this, a sensor whose
+# sample came a few microseconds before the frame holds the frame until its next sample arrives
+# (a whole message later, 20 ms with 2 samples a message), for a difference no model can tell
+# (10 rad/s for 1 ms is 0.6 deg; the samples' own jitter moves them as far).
+FRAME_SNAP_PERIODS = 0.1
 
 
 @dataclass(frozen=True)
@@ -92,8 +98,10 @@ class _SensorTrack:
         self.times, self.wxyz = [times[keep:]], [wxyz[keep:]]
 
 
-def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray:
+def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray, snap_s: float = 0.0) -> np.ndarray:
     """(F, S, 4) [w, x, y, z]: each track's output slerped onto ``grid_s`` (clipped to its samples).
+    A grid time with a sample within ``snap_s`` takes the first such sample's orientation: known
+    once a sample at or after ``t - snap_s`` is, whatever comes after it.
 
     scipy's ``Slerp`` (the reference, ``tests/test_front_end.py``) rebuilds every interval's rotation
     vector per call: per frame and sensor, that was most of the service's latency. Here only the
@@ -110,6 +118,10 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray) -> np.ndarray
             times[i, : len(t)], wxyz[i, : len(t)], wxyz[i, len(t) :] = t, q, q[-1]
     rows, last = np.arange(len(tracks))[:, None], counts[:, None] - 1
     t = np.minimum(np.maximum(grid_s, times[:, :1]), times[rows, last])  # (S, F), clipped to each track
+    if snap_s > 0.0:
+        first = np.stack([np.searchsorted(tt, grid_s - snap_s) for tt in times])  # (S, F) at or after t - snap
+        near = times[rows, np.minimum(first, last)]
+        t = np.where((first <= last) & (near <= grid_s + snap_s), near, t)
     # as Slerp: the interval [t_i, t_i+1) (np.searchsorted's index - 1), within the samples; a
     # track of one sample (or none: the identity at no time, a segment not yet present) holds it
     # (a search per track: a whole recording's grid against its samples is too large to compare all)
@@ -152,6 +164,7 @@ class StreamingFrontEnd:
         calibration: Calibration | None = None,
     ) -> None:
         self.rate_hz = rate_hz
+        self.frame_snap_s = FRAME_SNAP_PERIODS / rate_hz
         self.calibration_settings = calibration_settings or CalibrationSettings()
         settings = orientation_settings or OrientationSettings()
         self.sensors = {s: _SensorTrack(s, rate_hz, use_mag, settings) for s in segments}
@@ -201,15 +214,16 @@ class StreamingFrontEnd:
         """Segment orientations (canonical frame) at ``frame_times_s``, once calibrated."""
         if self.calibration is None:
             raise CalibrationError("the stream has not yet passed the calibration protocol")
-        on_grid = slerp_tracks(list(self.sensors.values()), frame_times_s)  # (F, S, 4)
+        on_grid = slerp_tracks(list(self.sensors.values()), frame_times_s, self.frame_snap_s)  # (F, S, 4)
         frames = {s: on_grid[:, i] for i, s in enumerate(self.sensors)}
         frame_rate_hz = 1.0 / float(np.median(np.diff(frame_times_s))) if len(frame_times_s) > 1 else 0.0
         return self.calibration.segment_orientations(frames, frame_rate_hz)
 
     def present(self, t_s: float) -> dict[str, bool]:
         """Per segment: whether its sensor has samples from before ``t_s`` since its latest gap and up
-        to ``t_s`` or after, so that its orientation at ``t_s`` is measured, not stale."""
-        return {s: track.resumed_s <= t_s <= track.last_t_s for s, track in self.sensors.items()}
+        to ``t_s`` (less ``frame_snap_s``) or after, so that its orientation at ``t_s`` is measured, not stale."""
+        return {s: track.resumed_s <= t_s and t_s - self.frame_snap_s <= track.last_t_s
+                for s, track in self.sensors.items()}  # fmt: skip
 
     def forget_before(self, t_s: float) -> None:
         """Bound a live stream's memory: frames before ``t_s`` will not be asked for again."""

@@ -3,9 +3,10 @@
 IMU batches -> ``StreamingFrontEnd`` (filters, calibration on the protocol) -> joint tokens per
 model frame -> the last 25 frames -> AEPM's serving path, and the right thigh's last 25 frames ->
 the thigh-only estimator -> the calibrated Kalman fusion. Model frames lie on the 50 Hz grid
-counted from the protocol's start; a frame is made once every sensor's samples have passed it, so
-the numbers do not depend on how samples are batched or interleaved, and equal those of offline
-evaluation (``kneestream evaluate --input imu``).
+counted from the protocol's start; a frame is made once every sensor's samples have passed it (or
+come within ``imu_pose.front_end.FRAME_SNAP_PERIODS`` of it: a sample a few microseconds early need
+not wait for the next), so the numbers do not depend on how samples are batched or interleaved,
+and equal those of offline evaluation (``kneestream evaluate --input imu``).
 
 A sensor that falls ``sensor_timeout_s`` behind the newest is silent: frames go on without it.
 AEPM needs every sensor of its preset at both a frame and the frame before (for the rates), and
@@ -162,7 +163,7 @@ class DevicePipeline:
                 if self._predictions[0] > sounding:
                     break
                 frames.append(PendingFrame(self._predictions.popleft(), None, None, received_s))
-            elif self.frame_time_s(self.next_frame) <= sounding:
+            elif self.frame_time_s(self.next_frame) - self.front.frame_snap_s <= sounding:
                 frames.append(self._frame(self.next_frame, received_s))
                 t_s = self.frame_time_s(self.next_frame)
                 step_s = 1.0 / self.settings.output_rate_hz

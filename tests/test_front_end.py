@@ -140,7 +140,7 @@ def test_streaming_front_end_fed_a_few_samples_at_a_time_equals_batch(data_root)
                           stream.mag_ut[k : k + n])  # fmt: skip
                 cursors[segment] = k + n
         newest = min(t.last_t_s for t in live.sensors.values())
-        due = frame_times[n_done:][frame_times[n_done:] <= newest]
+        due = frame_times[n_done:][frame_times[n_done:] - live.frame_snap_s <= newest]  # as the pipeline
         if live.calibration is not None and len(due):
             frames.append(live.orientations(due).quats)
             n_done += len(due)
@@ -185,3 +185,24 @@ def test_slerp_of_the_tracks_equals_scipys_slerp():
             reference = slerp(np.clip(grid_s, times[0], times[-1])).as_quat()[:, [3, 0, 1, 2]]
         same_sign = np.sign(np.sum(mine[:, index] * reference, axis=1, keepdims=True))
         np.testing.assert_allclose(mine[:, index] * same_sign, reference, atol=1e-12)
+
+
+def test_a_frame_time_next_to_a_sample_takes_that_sample_whatever_comes_after():
+    """Snapping: within ``snap_s`` of a sample, that sample (so the frame need not wait for the next
+    one); elsewhere the slerp; and the same either way before and after later samples arrive."""
+    times = np.array([0.0, 0.0099, 0.0201, 0.03])
+    wxyz = Rotation.random(4, random_state=7).as_quat()[:, [3, 0, 1, 2]]
+    track = _SensorTrack("pelvis", 100.0, False, OrientationSettings())
+    track.times, track.wxyz = [times], [wxyz]
+    grid_s = np.array([0.01, 0.015, 0.02])
+    snapped = slerp_tracks([track], grid_s, snap_s=0.001)[:, 0]
+
+    def same_rotation(a: np.ndarray, b: np.ndarray) -> bool:  # q and -q are one rotation
+        return bool(np.allclose(np.abs(np.sum(a * b, axis=-1)), 1.0, atol=1e-12))
+
+    assert same_rotation(snapped[[0, 2]], wxyz[[1, 2]])
+    assert same_rotation(snapped[1], slerp_tracks([track], grid_s[1:2])[0, 0])
+    assert not same_rotation(snapped[1], wxyz[1]) and not same_rotation(snapped[1], wxyz[2])
+    early = _SensorTrack("pelvis", 100.0, False, OrientationSettings())
+    early.times, early.wxyz = [times[:2]], [wxyz[:2]]  # the frame at 0.01 s before the sample at 0.0201 s
+    assert same_rotation(slerp_tracks([early], grid_s[:1], snap_s=0.001)[0, 0], snapped[0])
