@@ -20,6 +20,7 @@ frame). This script's own publishing shares the 2 cores with the daemon.
 
 import argparse
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -51,7 +52,7 @@ def _free_endpoint() -> str:
 
 
 def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool, n_daemons: int = 1,
-        weights: str | None = None) -> dict:  # fmt: skip
+        weights: str | None = None, worker_priority: int = 0) -> dict:  # fmt: skip
     recording, suit = walk_suit(default_data_root() / "h36m/S5/walking_1.txt.xz", round(motion_s * 50))  # 50 Hz mocap
     devices = [f"bench{k}" for k in range(n_devices)]
     messages = sorted((m for d in devices for m in replay_messages(d, suit, recording, samples_per_message)
@@ -72,7 +73,8 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
         own = where if router or k == 0 else ["--listen", _free_endpoint(), "--connect", endpoint]
         model = ["--weights", weights] if weights else []
         serves.append(subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--devices", ",".join(mine),
-                                        *own, *model], stderr=subprocess.PIPE, text=True))  # fmt: skip
+                                        *own, *model], stderr=subprocess.PIPE, text=True,
+                                       env={**os.environ, "KNEESTREAM_WORKER_PRIORITY": str(worker_priority)}))  # fmt: skip
         while '"event": "serving"' not in serves[-1].stderr.readline():
             pass
     session = (
@@ -117,6 +119,7 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
     dropped = sum(s["counters"].get("dropped_overload", 0) + s["frames_skipped"] for s in statuses)
     return {
         "devices": n_devices, "router": router, "samples_per_message": samples_per_message,
+        "priority": min((s.get("worker_priority", 0) for s in statuses), default=0),
         "estimates": len(estimates), "every_frame": complete and dropped == 0 and len(statuses) == n_devices,
         "latency_ms": (float(np.median(latency)), float(np.percentile(latency, 99))),
         "end_to_end_ms": (float(np.median(end_to_end)), float(np.percentile(end_to_end, 99))),
@@ -131,17 +134,23 @@ def main() -> None:
     parser.add_argument("--no-router", action="store_true", help="skip the run through a router")
     parser.add_argument("--daemons", type=int, default=1, help="daemons sharing the devices (one per core)")
     parser.add_argument("--weights", help="the daemons' AEPM (default: the shipped full model)")
+    parser.add_argument("--worker-priority", type=int, default=0,
+                        help="the daemons' worker_priority (SCHED_FIFO; 0: the normal scheduler)")  # fmt: skip
     args = parser.parse_args()
     if default_data_root() is None:  # before any output
         sys.exit(NO_SHARED_DATA)
     counts = [int(c) for c in args.devices.split(",")]
     runs = [(n, False) for n in counts] + ([] if args.no_router or counts != [1] else [(1, True)])
-    print(f"{args.daemons} daemon(s), {args.samples_per_message} samples per message")
+    print(f"{args.daemons} daemon(s), {args.samples_per_message} samples per message, "
+          f"worker priority {args.worker_priority or 'normal'}")
     print("| devices | through | estimates | every frame | latency median / p99 (ms) | end to end median / p99 (ms) |")
     print("|---:|---|---:|---|---|---|")
     for n_devices, router in runs:
-        r = run(n_devices, args.seconds, args.samples_per_message, router, args.daemons, args.weights)
+        r = run(n_devices, args.seconds, args.samples_per_message, router, args.daemons, args.weights,
+                args.worker_priority)
         through, every = "router" if router else "peer", "yes" if r["every_frame"] else "NO"
+        if r["priority"] != args.worker_priority:
+            print(f"(the daemons' workers ran at priority {r['priority']}, not {args.worker_priority})")
         print(f"| {n_devices} | {through} | {r['estimates']} | {every} "
               f"| {r['latency_ms'][0]:.2f} / {r['latency_ms'][1]:.2f} "
               f"| {r['end_to_end_ms'][0]:.2f} / {r['end_to_end_ms'][1]:.2f} |", flush=True)  # fmt: skip

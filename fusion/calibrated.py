@@ -11,8 +11,6 @@ publish the same numbers.
 from collections import deque
 from dataclasses import dataclass
 
-import numpy as np
-
 from fusion.kalman import FusedEstimate, FusionSettings, KneeFusion
 from fusion.variance import SourceCalibrations
 
@@ -47,7 +45,9 @@ class CalibratedFusion:
             self._disagreements.append((t_s, (aepm.mean_deg - thigh.mean_deg) ** 2))
         while self._disagreements and self._disagreements[0][0] <= t_s - DISAGREEMENT_S:
             self._disagreements.popleft()
-        return float(np.mean([d for _, d in self._disagreements])) if self._disagreements else float("nan")
+        if not self._disagreements:
+            return float("nan")
+        return sum(d for _, d in self._disagreements) / len(self._disagreements)
 
     def _calibrated(self, source: str, raw: SourceEstimate | None, disagreement_deg2: float) -> SourceEstimate | None:
         if raw is None:

@@ -1,4 +1,4 @@
-"""Kalman fusion of knee-angle estimates from several sources (AEPM, thigh-only), with filterpy.
+"""Kalman fusion of knee-angle estimates from several sources (AEPM, thigh-only).
 
 State: knee flexion (deg) and its rate (deg/s), a constant-velocity model driven by white
 acceleration. Each source's estimate is a measurement of the angle with its own variance, at its
@@ -8,15 +8,54 @@ not been accepted for ``source_timeout_s`` counts as missing: the status is ``de
 of two sources, ``no_input`` with none, and the variance keeps growing with the prediction. No
 non-finite value is accepted, and none can leave the filter (the state is reset if one appears).
 
-The same class serves batch evaluation (feed the sources' time series) and the live service.
+The filter's arithmetic is :class:`AngleRateFilter`, two states and a scalar measurement written
+out: filterpy's ``KalmanFilter`` (the reference it is tested against, ``tests/test_fusion.py``)
+spent 14 % of the daemon's worker on its general matrices. The same class serves batch evaluation
+(feed the sources' time series) and the live service.
 """
 
+import math
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
-from filterpy.common import Q_continuous_white_noise
-from filterpy.kalman import KalmanFilter
+
+
+class AngleRateFilter:
+    """Angle and rate, predicted by constant velocity under white acceleration of spectral density
+    ``q`` (filterpy's ``Q_continuous_white_noise``), updated by a measurement of the angle (``H =
+    [1, 0]``) in Joseph form, as filterpy's ``KalmanFilter.update``. Plain floats: P = [[p00, p01],
+    [p01, p11]]."""
+
+    def __init__(self, angle_deg: float, angle_var_deg2: float, rate_var_deg2_s2: float) -> None:
+        self.reset(angle_deg, angle_var_deg2, rate_var_deg2_s2)
+
+    def reset(self, angle_deg: float, angle_var_deg2: float, rate_var_deg2_s2: float) -> None:
+        self.angle_deg, self.rate_deg_s = angle_deg, 0.0
+        self.p00, self.p01, self.p11 = angle_var_deg2, 0.0, rate_var_deg2_s2
+
+    def predict(self, dt_s: float, q: float) -> None:
+        """x = F x, P = F P F' + Q, with F = [[1, dt], [0, 1]]."""
+        p00, p01, p11 = self.p00, self.p01, self.p11
+        self.angle_deg += dt_s * self.rate_deg_s
+        self.p00 = p00 + 2.0 * dt_s * p01 + dt_s * dt_s * p11 + q * dt_s**3 / 3.0
+        self.p01 = p01 + dt_s * p11 + q * dt_s**2 / 2.0
+        self.p11 = p11 + q * dt_s
+
+    def update(self, z_deg: float, r_deg2: float) -> None:
+        """K = P H' / (H P H' + R); x += K (z - H x); P = (I - K H) P (I - K H)' + K R K'."""
+        p00, p01, p11 = self.p00, self.p01, self.p11
+        s = p00 + r_deg2
+        k0, k1 = p00 / s, p01 / s
+        innovation = z_deg - self.angle_deg
+        self.angle_deg += k0 * innovation
+        self.rate_deg_s += k1 * innovation
+        self.p00 = (1.0 - k0) ** 2 * p00 + k0 * k0 * r_deg2
+        self.p01 = (1.0 - k0) * (p01 - k1 * p00) + k0 * k1 * r_deg2
+        self.p11 = k1 * k1 * p00 - 2.0 * k1 * p01 + p11 + k1 * k1 * r_deg2
+
+    @property
+    def finite(self) -> bool:
+        return all(map(math.isfinite, (self.angle_deg, self.rate_deg_s, self.p00, self.p01, self.p11)))
 
 
 @dataclass(frozen=True)
@@ -33,6 +72,9 @@ class FusionSettings:
     max_var_deg2: float = 1.0e4  # a prediction left alone this long is no estimate at all
     plausible_deg: tuple[float, float] = (-45.0, 200.0)  # a measured knee angle outside is invalid
     sources: tuple[str, ...] = ("aepm", "thigh")
+
+
+RATE_VAR_DEG2_S2 = 1.0e4  # the rate's variance at a (re)start: (100 deg/s)², nothing known of it
 
 
 @dataclass(frozen=True)
@@ -61,15 +103,12 @@ class KneeFusion:
     def __init__(self, settings: FusionSettings | None = None) -> None:
         self.settings = settings or FusionSettings()
         self.counters = FusionCounters()
-        self._kf = KalmanFilter(dim_x=2, dim_z=1)
-        self._kf.H = np.array([[1.0, 0.0]])
+        self._kf = AngleRateFilter(0.0, self.settings.initial_var_deg2, RATE_VAR_DEG2_S2)
         self._t_s: float | None = None
         self._last_accepted: dict[str, float] = {}
-        self._reset(0.0)
 
     def _reset(self, angle_deg: float) -> None:
-        self._kf.x = np.array([[angle_deg], [0.0]])
-        self._kf.P = np.diag([self.settings.initial_var_deg2, 1.0e4])
+        self._kf.reset(angle_deg, self.settings.initial_var_deg2, RATE_VAR_DEG2_S2)
 
     def _predict_to(self, t_s: float) -> None:
         if self._t_s is None:
@@ -81,9 +120,8 @@ class KneeFusion:
         if self._last_accepted and self._no_source_fresh(t_s):
             # Nothing measures the knee: hold the angle rather than run off along the last rate
             # (over 5 s that reached 60 deg away); the variance grows all the same.
-            self._kf.x[1, 0] = 0.0
-        self._kf.F, self._kf.Q = _transition(round(dt, 9), self.settings.acceleration_psd_deg2_s3)
-        self._kf.predict()
+            self._kf.rate_deg_s = 0.0
+        self._kf.predict(dt, self.settings.acceleration_psd_deg2_s3)
         self._t_s = t_s
 
     def update(self, source: str, t_s: float, mean_deg: float, var_deg2: float) -> bool:
@@ -97,13 +135,13 @@ class KneeFusion:
         self._predict_to(t_s)
         if first or self._no_source_fresh(t_s):
             self._reset(mean_deg)  # nothing recent to gate against: start from this measurement
-        innovation = mean_deg - float(self._kf.x[0, 0])
-        nis = innovation**2 / (float(self._kf.P[0, 0]) + var_deg2)
+        innovation = mean_deg - self._kf.angle_deg
+        nis = innovation**2 / (self._kf.p00 + var_deg2)
         if nis > self.settings.nis_gate:
             self.counters.gated[source] = self.counters.gated.get(source, 0) + 1
             return False
-        self._kf.update(np.array([[mean_deg]]), R=np.array([[var_deg2]]))
-        if not (np.all(np.isfinite(self._kf.x)) and np.all(np.isfinite(self._kf.P))):
+        self._kf.update(mean_deg, var_deg2)
+        if not self._kf.finite:
             self._reset(mean_deg)
         self.counters.nis_sum += nis
         self.counters.nis_count += 1
@@ -120,14 +158,6 @@ class KneeFusion:
         timeout = self.settings.source_timeout_s
         fresh = tuple(s for s in self.settings.sources if t_s - self._last_accepted.get(s, -np.inf) <= timeout)
         status = "ok" if len(fresh) == len(self.settings.sources) else ("degraded" if fresh else "no_input")
-        var = min(float(self._kf.P[0, 0]), self.settings.max_var_deg2)
-        return FusedEstimate(t_s, float(self._kf.x[0, 0]), var, status, fresh)
+        var = min(self._kf.p00, self.settings.max_var_deg2)
+        return FusedEstimate(t_s, self._kf.angle_deg, var, status, fresh)
 
-
-@lru_cache(maxsize=64)
-def _transition(dt_s: float, acceleration_psd_deg2_s3: float) -> tuple[np.ndarray, np.ndarray]:
-    """F and Q of a step of ``dt_s`` (to the nanosecond): the frames' few steps, made once."""
-    transition = np.array([[1.0, dt_s], [0.0, 1.0]])
-    noise = Q_continuous_white_noise(dim=2, dt=dt_s, spectral_density=acceleration_psd_deg2_s3)
-    transition.flags.writeable = noise.flags.writeable = False  # shared by every filter
-    return transition, noise

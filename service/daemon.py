@@ -20,6 +20,7 @@ for ``input_timeout_s`` gets ``no_input`` messages at 10 Hz until it sends again
 
 import json
 import logging
+import os
 import re
 import threading
 import time
@@ -120,6 +121,7 @@ class Daemon:
         self.store = (CalibrationStore(settings.state_dir, settings.sensors, settings.calibration_max_age_s)
                       if settings.state_dir and settings.use_mag else None)  # fmt: skip
         self._inbox = Inbox(settings.max_queued_messages, settings.max_queue_age_s)
+        self.worker_priority = 0  # the real-time priority the worker runs at (0: none)
         self._worker = threading.Thread(target=self._work, name="kneestream-worker", daemon=True)
         self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config)
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -175,7 +177,7 @@ class Daemon:
             "v": 1, "device": name, "sensors": self.settings.sensors, "state": device_state,
             "counters": counters, "queued": len(self._inbox), "model": self.model.config.as_dict(),
             "thigh": self.thigh is not None, "variance_calibrated": self.calibrations is not None,
-            "frames_skipped": skipped,
+            "frames_skipped": skipped, "worker_priority": self.worker_priority,
         }  # fmt: skip
 
     # --- the worker --------------------------------------------------------------------------------
@@ -208,6 +210,8 @@ class Daemon:
         # Both models run in ONNX Runtime, but torch's thread count is per OpenMP thread: should a
         # torch call reach this thread, one thread, not a team spinning on a core (it once took 73 %).
         torch.set_num_threads(1)
+        if self.settings.worker_priority:
+            self._raise_priority(self.settings.worker_priority)
         while not self._inbox.closed:
             pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
             for item in self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS):
@@ -225,6 +229,15 @@ class Daemon:
                 self._internal_error(None)
             with self._lock:
                 self._watch_inputs()
+
+    def _raise_priority(self, priority: int) -> None:
+        """This thread (the worker) on the real-time scheduler, where the system allows it."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0: the calling thread
+        except (OSError, AttributeError) as error:  # no permission, or no such scheduler (not Linux)
+            log.warning(json.dumps({"event": "no_worker_priority", "priority": priority, "reason": str(error)}))
+            return
+        self.worker_priority = priority
 
     def _internal_error(self, name: str | None) -> None:
         """An exception no input should cause: the worker must not die of it (a dead worker serves

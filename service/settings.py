@@ -37,6 +37,9 @@ class ServeSettings(BaseSettings):
     max_queue_age_s: float = Field(0.5, gt=0.0, le=60.0)  # messages waiting longer are dropped
     max_payload_bytes: int = Field(262_144, ge=1024, le=16_777_216)  # larger messages are refused unread
     input_timeout_s: float = Field(0.3, gt=0.0, le=60.0)  # no message for this long (wall time): no_input
+    # The worker thread's SCHED_FIFO priority (1-99; 0: the normal scheduler): the estimates then
+    # wait for no other process. Needs CAP_SYS_NICE (or root); without it, a warning and no change.
+    worker_priority: int = Field(0, ge=0, le=99)
     zenoh_config: Path | None = None  # a Zenoh JSON5 file (TLS, access control, ...) beneath these settings
     state_dir: Path | None = None  # where calibrations are kept for a restart to resume on (with use_mag)
     calibration_max_age_s: float = Field(8 * 3600.0, gt=0.0)  # older kept calibrations are not resumed

@@ -1,8 +1,10 @@
 """Kalman fusion: agreement narrows, outliers are gated, silence degrades, nothing non-finite leaves."""
 
 import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
 
-from fusion.kalman import KneeFusion
+from fusion.kalman import AngleRateFilter, KneeFusion
 
 
 def _walk_deg(t_s: np.ndarray) -> np.ndarray:
@@ -75,3 +77,26 @@ def test_non_finite_input_is_rejected_and_never_leaves_the_filter():
         estimate = fusion.estimate(t)
         assert np.isfinite(estimate.angle_deg) and np.isfinite(estimate.var_deg2) and estimate.var_deg2 > 0
     assert fusion.counters.invalid["aepm"] > 0 and fusion.counters.invalid["thigh"] > 0
+
+
+def test_the_filters_arithmetic_equals_filterpys():
+    """``AngleRateFilter`` against filterpy's ``KalmanFilter``, the reference: irregular steps,
+    measurements of very different variances, rates reset as the fusion does."""
+    rng, q = np.random.default_rng(4), 4.0e5
+    mine = AngleRateFilter(20.0, 2500.0, 1.0e4)
+    reference = KalmanFilter(dim_x=2, dim_z=1)
+    reference.x, reference.P, reference.H = np.array([[20.0], [0.0]]), np.diag([2500.0, 1.0e4]), np.array([[1.0, 0.0]])
+    for step in range(500):
+        dt = float(rng.choice([0.01, 0.02, 0.0213, 0.3]))
+        reference.F = np.array([[1.0, dt], [0.0, 1.0]])
+        reference.Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q)
+        reference.predict()
+        mine.predict(dt, q)
+        for _ in range(int(rng.integers(0, 3))):
+            z, r = float(rng.normal(40.0, 20.0)), float(10.0 ** rng.uniform(-1, 3))
+            reference.update(np.array([[z]]), R=np.array([[r]]))
+            mine.update(z, r)
+        if step % 97 == 0:
+            reference.x[1, 0] = mine.rate_deg_s = 0.0
+        np.testing.assert_allclose([mine.angle_deg, mine.rate_deg_s], reference.x[:, 0], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose([[mine.p00, mine.p01], [mine.p01, mine.p11]], reference.P, rtol=1e-9, atol=1e-9)

@@ -1,6 +1,7 @@
 """The daemon end to end over real Zenoh sessions on loopback: a replayed suit in, estimates out,
 the same numbers as offline evaluation, and a clean stop."""
 
+import os
 import signal
 import socket
 import subprocess
@@ -134,3 +135,23 @@ def test_serve_stops_cleanly_on_a_signal(signum):
     assert serve.wait(timeout=10) == 0
     assert time.monotonic() - started < 2.0
     assert '"event": "stopped"' in serve.stderr.read()
+
+
+def test_the_worker_runs_at_the_real_time_priority_asked_for_or_says_why_not(caplog):
+    """``worker_priority``: the worker thread on SCHED_FIFO where the system allows it (root, or
+    CAP_SYS_NICE), else a warning and the normal scheduler; the status says which."""
+    model = load_model(default_weights("full"))
+    for asked in (0, 5):
+        settings = load_settings(device="prio", listen=[f"tcp/127.0.0.1:{_free_port()}"], worker_priority=asked)
+        with caplog.at_level("WARNING"):
+            daemon = Daemon(settings, model)
+            time.sleep(0.2)  # the worker has started
+            scheduler = os.sched_getscheduler(daemon._worker.native_id)
+            status = daemon.status()
+            daemon.close()
+        refused = any("no_worker_priority" in record.getMessage() for record in caplog.records)
+        if asked and not refused:
+            assert status["worker_priority"] == asked and scheduler == os.SCHED_FIFO
+        else:
+            assert status["worker_priority"] == 0 and scheduler == os.SCHED_OTHER
+            assert refused == bool(asked)
