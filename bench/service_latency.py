@@ -72,9 +72,9 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
         mine = devices[k::n_daemons]
         own = where if router or k == 0 else ["--listen", _free_endpoint(), "--connect", endpoint]
         model = ["--weights", weights] if weights else []
+        env = {**os.environ, "KNEESTREAM_WORKER_PRIORITY": str(worker_priority)}
         serves.append(subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--devices", ",".join(mine),
-                                        *own, *model], stderr=subprocess.PIPE, text=True,
-                                       env={**os.environ, "KNEESTREAM_WORKER_PRIORITY": str(worker_priority)}))  # fmt: skip
+                                        *own, *model], stderr=subprocess.PIPE, text=True, env=env))  # fmt: skip
         while '"event": "serving"' not in serves[-1].stderr.readline():
             pass
     session = (

@@ -119,13 +119,12 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray, snap_s: float
     rows, last = np.arange(len(tracks))[:, None], counts[:, None] - 1
     t = np.minimum(np.maximum(grid_s, times[:, :1]), times[rows, last])  # (S, F), clipped to each track
     if snap_s > 0.0:
-        first = np.stack([np.searchsorted(tt, grid_s - snap_s) for tt in times])  # (S, F) at or after t - snap
+        first = searchsorted_rows(times, grid_s - snap_s)  # (S, F) the first sample at or after t - snap
         near = times[rows, np.minimum(first, last)]
         t = np.where((first <= last) & (near <= grid_s + snap_s), near, t)
     # as Slerp: the interval [t_i, t_i+1) (np.searchsorted's index - 1), within the samples; a
     # track of one sample (or none: the identity at no time, a segment not yet present) holds it
-    # (a search per track: a whole recording's grid against its samples is too large to compare all)
-    before = np.stack([np.searchsorted(track_times, track_t) for track_times, track_t in zip(times, t, strict=True)])
+    before = searchsorted_rows(times, t)
     index = np.minimum(np.maximum(before - 1, 0), np.maximum(last - 1, 0))
     after = np.minimum(index + 1, last)
     t0, t1 = times[rows, index], times[rows, after]
@@ -134,6 +133,17 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray, snap_s: float
     # (S, F, 4) [x, y, z, w] -> (F, S, 4) [w, x, y, z]
     q0, q1 = wxyz[rows, index][..., [1, 2, 3, 0]], wxyz[rows, after][..., [1, 2, 3, 0]]
     return quaternions.slerp(q0, q1, alpha)[..., [3, 0, 1, 2]].transpose(1, 0, 2)
+
+
+def searchsorted_rows(times: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(S, F): per row of the (S, N) sorted ``times``, ``np.searchsorted(times[s], values[s])`` (the
+    number of times before each value; ``values`` (S, F), or (F,) for every row). Live, a few samples
+    against two frame times: one comparison of all (5 µs, against 60 for a search per row); a whole
+    recording's grid against its samples would be too large to compare all: then a search per row."""
+    values = np.broadcast_to(values, (len(times), values.shape[-1]))
+    if times.shape[1] * values.shape[1] <= 4096:
+        return (times[:, :, None] < values[:, None, :]).sum(axis=1)
+    return np.stack([np.searchsorted(row, row_values) for row, row_values in zip(times, values, strict=True)])
 
 
 class StreamingFrontEnd:
