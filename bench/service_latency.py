@@ -141,13 +141,16 @@ def main() -> None:
         sys.exit(NO_SHARED_DATA)
     counts = [int(c) for c in args.devices.split(",")]
     runs = [(n, False) for n in counts] + ([] if args.no_router or counts != [1] else [(1, True)])
-    print(f"{args.daemons} daemon(s), {args.samples_per_message} samples per message, "
-          f"worker priority {args.worker_priority or 'normal'}")
+    print(
+        f"{args.daemons} daemon(s), {args.samples_per_message} samples per message, "
+        f"worker priority {args.worker_priority or 'normal'}"
+    )
     print("| devices | through | estimates | every frame | latency median / p99 (ms) | end to end median / p99 (ms) |")
     print("|---:|---|---:|---|---|---|")
     for n_devices, router in runs:
-        r = run(n_devices, args.seconds, args.samples_per_message, router, args.daemons, args.weights,
-                args.worker_priority)
+        r = run(
+            n_devices, args.seconds, args.samples_per_message, router, args.daemons, args.weights, args.worker_priority
+        )
         through, every = "router" if router else "peer", "yes" if r["every_frame"] else "NO"
         if r["priority"] != args.worker_priority:
             print(f"(the daemons' workers ran at priority {r['priority']}, not {args.worker_priority})")

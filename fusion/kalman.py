@@ -160,4 +160,3 @@ class KneeFusion:
         status = "ok" if len(fresh) == len(self.settings.sources) else ("degraded" if fresh else "no_input")
         var = min(self._kf.p00, self.settings.max_var_deg2)
         return FusedEstimate(t_s, self._kf.angle_deg, var, status, fresh)
-
