@@ -6,8 +6,13 @@ estimator, fusion, the estimate's JSON), in this process on one thread; the firs
 calibration protocol and the first windows) warms up, the rest is timed. Prints each stage's time
 per frame and the critical path: from the message that completes a frame to its estimate.
 
+Back to back, the messages are pushed as fast as they go; ``--real-time`` sends each at its
+sensor time, as the daemon receives them. On this virtual machine the same work, run after the
+gap between two messages, takes about twice as long (cold caches: the host runs others meanwhile),
+so the real-time figure is what the daemon's latency starts from.
+
     python bench/worker_cost.py                                     # the shipped full (window) model
-    python bench/worker_cost.py --weights aepm/weights/full-stream.pt
+    python bench/worker_cost.py --weights aepm/weights/full-stream.pt [--real-time]
 """
 
 import argparse
@@ -36,6 +41,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", help="the AEPM (default: the shipped full model)")
     parser.add_argument("--seconds", type=float, default=20.0, help="motion replayed after the calibration")
+    parser.add_argument("--real-time", action="store_true", help="each message at its sensor time, not back to back")
     args = parser.parse_args()
     torch.set_num_threads(1)
     weights, thigh_weights = args.weights or default_weights("full"), default_thigh_weights()
@@ -85,10 +91,13 @@ def main() -> None:
     critical.clear()
     started = time.perf_counter()
     for message in messages[warm:]:
+        if args.real_time and (wait_s := started + message.t_s - messages[warm].t_s - time.perf_counter()) > 0:
+            time.sleep(wait_s)
         push(message)
     per_frame_ms = 1e3 / len(critical)
-    total_ms = (time.perf_counter() - started) * per_frame_ms
-    print(f"{Path(weights).name}: {len(critical)} frames, {total_ms:.2f} ms per frame")
+    total_ms = sum(spent.values()) * per_frame_ms
+    timing = "in real time" if args.real_time else "back to back"
+    print(f"{Path(weights).name}, {timing}: {len(critical)} frames, {total_ms:.2f} ms of work per frame")
     for stage, seconds in spent.items():
         print(f"  {stage:22s} {seconds * per_frame_ms:.3f} ms")
     print(f"critical path: median {np.median(critical) * 1e3:.2f} ms, p99 {np.percentile(critical, 99) * 1e3:.2f} ms")
