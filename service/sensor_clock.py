@@ -135,7 +135,8 @@ class SensorOffsets:
         too few). Silent sensors (further than ``SOUNDING_S`` behind the newest) do not count:
         with most sensors silent, the rest are not ahead."""
         others = [t for s, t in newest_s.items() if s != segment and t > -math.inf]
-        sounding = [t for t in others if t >= max(others, default=0.0) - SOUNDING_S]
+        since_s = max(others, default=0.0) - SOUNDING_S
+        sounding = [t for t in others if t >= since_s]
         return batch.t[-1] - statistics.median(sounding) if len(sounding) >= 2 else None
 
     def observe(self, segment: str, batch: ImuBatch, lead_s: float) -> float | None:
