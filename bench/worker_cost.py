@@ -8,8 +8,9 @@ per frame and the critical path: from the message that completes a frame to its 
 
 Back to back, the messages are pushed as fast as they go; ``--real-time`` sends each at its
 sensor time, as the daemon receives them. On this virtual machine the same work, run after the
-gap between two messages, takes about twice as long (cold caches: the host runs others meanwhile),
-so the real-time figure is what the daemon's latency starts from.
+gap between two messages, takes about twice as long (cold caches, as far as we can tell: waiting
+busy instead of asleep does not help), so the real-time figure is what the daemon's latency
+starts from.
 
     python bench/worker_cost.py                                     # the shipped full (window) model
     python bench/worker_cost.py --weights aepm/weights/full-stream.pt [--real-time]
