@@ -7,7 +7,10 @@
 - latency: the daemon's ``latency_ms`` (the arrival of the message that completed a frame, to the
   publication of its estimate), median and p99, over the estimates after calibration; and end to
   end (the frame's last sample sent by this script, to its estimate received here);
-- whether every frame was published (none skipped, none dropped from the inbox).
+- whether every frame was published (none skipped, none dropped from the inbox);
+
+and, given several device counts, the capacity: the largest count served with every frame and
+p99 latency at most 20 ms.
 
     python bench/service_latency.py                       # one device, peer to peer and through a router
     python bench/service_latency.py --devices 1,2,4,6,8   # capacity: the largest count with no drop, p99 <= 20 ms
@@ -34,6 +37,8 @@ from imu_pose.datasets import NO_SHARED_DATA, default_data_root
 from service.replay import replay_messages
 from service.scenario import walk_suit
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
+
+CAPACITY_P99_MS = 20.0  # the latency a device may have at most to count as served (issue 7)
 
 ROUTER = """
 import sys, zenoh
@@ -147,6 +152,7 @@ def main() -> None:
     )
     print("| devices | through | estimates | every frame | latency median / p99 (ms) | end to end median / p99 (ms) |")
     print("|---:|---|---:|---|---|---|")
+    served = []  # device counts served peer to peer with every frame, p99 within CAPACITY_P99_MS
     for n_devices, router in runs:
         r = run(
             n_devices, args.seconds, args.samples_per_message, router, args.daemons, args.weights, args.worker_priority
@@ -157,6 +163,11 @@ def main() -> None:
         print(f"| {n_devices} | {through} | {r['estimates']} | {every} "
               f"| {r['latency_ms'][0]:.2f} / {r['latency_ms'][1]:.2f} "
               f"| {r['end_to_end_ms'][0]:.2f} / {r['end_to_end_ms'][1]:.2f} |", flush=True)  # fmt: skip
+        if not router and r["every_frame"] and r["latency_ms"][1] <= CAPACITY_P99_MS:
+            served.append(n_devices)
+    if len(counts) > 1:
+        print(f"capacity: {max(served, default=0)} device(s) with every frame published and p99 <= "
+              f"{CAPACITY_P99_MS:g} ms (of {args.devices})")  # fmt: skip
 
 
 if __name__ == "__main__":
