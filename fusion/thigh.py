@@ -11,14 +11,17 @@ thigh-phase literature (Quintero et al., IEEE TRO 2018 use θ and its integral a
 Shapes: F frames, W window frames, 3 features per frame.
 """
 
+import math
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
 import torch
 from torch import nn
 
 from aepm.serving import onnx_session
 from imu_pose import quaternions
+from imu_pose.live_frame import unwrapped
 
 
 def thigh_angles_rad(thigh_quats: np.ndarray) -> np.ndarray:
@@ -42,6 +45,34 @@ def thigh_features(thigh_quats: np.ndarray, rate_hz: float) -> np.ndarray:
     rate = np.zeros_like(sagittal)
     rate[1:] = np.diff(sagittal) * rate_hz  # backward difference: causal
     return np.column_stack([sagittal, rate, angles[:, 1]]).astype(np.float32)
+
+
+def frame_thigh_features(thigh_quats: np.ndarray, rate_hz: float) -> np.ndarray:
+    """(3,) float32: ``thigh_features(thigh_quats, rate_hz)[-1]`` of a live frame's (2, 4) thigh
+    orientations (the frame before and the frame), compiled: the service's every frame, where
+    numpy's two dozen calls cost 0.1-0.2 ms (``imu_pose.live_frame``)."""
+    return _frame_thigh_features(np.ascontiguousarray(thigh_quats, dtype=np.float64), rate_hz).astype(np.float32)
+
+
+@numba.njit(cache=True)
+def _thigh_angles(q: np.ndarray) -> tuple[float, float]:
+    """``thigh_angles_rad`` of one [x, y, z, w] quaternion, with the matrix's two columns it reads."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    axis_x, axis_y, axis_z = -(2.0 * (x * y - z * w)), -(1.0 - 2.0 * (x * x + z * z)), -(2.0 * (y * z + x * w))
+    lateral_x, lateral_z = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * z - y * w)
+    norm = max(math.hypot(lateral_x, lateral_z), 1e-9)
+    forward_x, forward_z = -lateral_z / norm, lateral_x / norm
+    sagittal = math.atan2(axis_x * forward_x + axis_z * forward_z, -axis_y)
+    frontal = math.asin(min(max(axis_x * forward_z - axis_z * forward_x, -1.0), 1.0))
+    return sagittal, frontal
+
+
+@numba.njit(cache=True)
+def _frame_thigh_features(thigh_quats: np.ndarray, rate_hz: float) -> np.ndarray:
+    before, _ = _thigh_angles(thigh_quats[0])
+    sagittal, frontal = _thigh_angles(thigh_quats[1])
+    sagittal = unwrapped(before, sagittal)
+    return np.array([sagittal, (sagittal - before) * rate_hz, frontal])
 
 
 @dataclass(frozen=True)

@@ -67,6 +67,13 @@ class Calibration:
         quats = quaternions.multiply(quaternions.multiply(to_canonical, sensors), mounts_inverse[columns])
         return SegmentOrientations(rate_hz, segments, quats)
 
+    def turns(self, segments: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """The factors of :meth:`segment_orientations`: (4,) C⁻¹ and (S, 4) each of ``segments``'
+        M⁻¹, [x, y, z, w] quaternions."""
+        to_canonical, mounts_inverse = self._turns
+        order = list(self.mounting)
+        return to_canonical, mounts_inverse[[order.index(s) for s in segments]]
+
     def as_dict(self) -> dict:
         """JSON-ready: mountings as [x, y, z, w] quaternions, and the facing."""
         return {"mounting": {s: r.as_quat().tolist() for s, r in self.mounting.items()}, "facing_rad": self.facing_rad}

@@ -12,12 +12,13 @@ from itertools import pairwise
 
 import numpy as np
 
-from imu_pose import quaternions
+from imu_pose import live_frame
 from imu_pose.calibration import Calibration, CalibrationError, CalibrationSettings, calibrate, check_still
 from imu_pose.calibration_protocol import facing_span_s as protocol_facing_span_s
 from imu_pose.calibration_protocol import still_span_s as protocol_still_span_s
 from imu_pose.canonical import SegmentOrientations
 from imu_pose.orientation import OrientationFilter, OrientationSettings
+from imu_pose.presets import Preset
 from imu_pose.synthetic import SensorStream
 
 # A longer silence than this between a sensor's samples makes its filter restart (its orientation
@@ -105,45 +106,23 @@ def slerp_tracks(tracks: "list[_SensorTrack]", grid_s: np.ndarray, snap_s: float
 
     scipy's ``Slerp`` (the reference, ``tests/test_front_end.py``) rebuilds every interval's rotation
     vector per call: per frame and sensor, that was most of the service's latency. Here only the
-    intervals that bracket the grid are interpolated, for all sensors at once, with ``Slerp``'s
-    arithmetic (``q0 · exp(α log(q0⁻¹ q1))``) on plain arrays (``imu_pose.quaternions``).
+    intervals that bracket the grid are interpolated, with ``Slerp``'s arithmetic
+    (``q0 · exp(α log(q0⁻¹ q1))``), compiled (``imu_pose.live_frame``).
     """
+    return live_frame.interpolate_tracks(*_stacked(tracks), np.ascontiguousarray(grid_s, dtype=np.float64), snap_s)
+
+
+def _stacked(tracks: "list[_SensorTrack]") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tracks' outputs as (S, N) times, (S, N, 4) [w, x, y, z] and (S,) each one's last index,
+    each track padded past its last sample when they hold different counts."""
     outputs = [track.output() for track in tracks]
     counts = np.array([len(times) for times, _ in outputs])
     if np.all(counts == counts[0]):  # live, the sensors keep as many samples each: no padding
-        times, wxyz = np.stack([t for t, _ in outputs]), np.stack([q for _, q in outputs])
-    else:  # (S, N) and (S, N, 4), each track padded past its last sample
-        times, wxyz = np.full((len(tracks), counts.max()), np.inf), np.empty((len(tracks), counts.max(), 4))
-        for i, (t, q) in enumerate(outputs):
-            times[i, : len(t)], wxyz[i, : len(t)], wxyz[i, len(t) :] = t, q, q[-1]
-    rows, last = np.arange(len(tracks))[:, None], counts[:, None] - 1
-    t = np.minimum(np.maximum(grid_s, times[:, :1]), times[rows, last])  # (S, F), clipped to each track
-    if snap_s > 0.0:
-        first = searchsorted_rows(times, grid_s - snap_s)  # (S, F) the first sample at or after t - snap
-        near = times[rows, np.minimum(first, last)]
-        t = np.where((first <= last) & (near <= grid_s + snap_s), near, t)
-    # as Slerp: the interval [t_i, t_i+1) (np.searchsorted's index - 1), within the samples; a
-    # track of one sample (or none: the identity at no time, a segment not yet present) holds it
-    before = searchsorted_rows(times, t)
-    index = np.minimum(np.maximum(before - 1, 0), np.maximum(last - 1, 0))
-    after = np.minimum(index + 1, last)
-    t0, t1 = times[rows, index], times[rows, after]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        alpha = np.where(t1 > t0, (t - t0) / (t1 - t0), 0.0)
-    # (S, F, 4) [x, y, z, w] -> (F, S, 4) [w, x, y, z]
-    q0, q1 = wxyz[rows, index][..., [1, 2, 3, 0]], wxyz[rows, after][..., [1, 2, 3, 0]]
-    return quaternions.slerp(q0, q1, alpha)[..., [3, 0, 1, 2]].transpose(1, 0, 2)
-
-
-def searchsorted_rows(times: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """(S, F): per row of the (S, N) sorted ``times``, ``np.searchsorted(times[s], values[s])`` (the
-    number of times before each value; ``values`` (S, F), or (F,) for every row). Live, a few samples
-    against two frame times: one comparison of all (5 µs, against 60 for a search per row); a whole
-    recording's grid against its samples would be too large to compare all: then a search per row."""
-    values = np.broadcast_to(values, (len(times), values.shape[-1]))
-    if times.shape[1] * values.shape[1] <= 4096:
-        return (times[:, :, None] < values[:, None, :]).sum(axis=1)
-    return np.stack([np.searchsorted(row, row_values) for row, row_values in zip(times, values, strict=True)])
+        return np.stack([t for t, _ in outputs]), np.stack([q for _, q in outputs]), counts - 1
+    times, wxyz = np.full((len(tracks), counts.max()), np.inf), np.empty((len(tracks), counts.max(), 4))
+    for i, (t, q) in enumerate(outputs):
+        times[i, : len(t)], wxyz[i, : len(t)], wxyz[i, len(t) :] = t, q, q[-1]
+    return times, wxyz, counts - 1
 
 
 class StreamingFrontEnd:
@@ -183,6 +162,7 @@ class StreamingFrontEnd:
         self.still_span_s = (protocol_start_s + still[0], protocol_start_s + still[1])
         self.facing_grid_s = protocol_start_s + np.arange(*facing, 1.0 / rate_hz)
         self.calibration = calibration
+        self._live: tuple | None = None  # frame_tokens' constants: of a calibration and a preset
         self.resumed = calibration is not None
         # orientations are valid from here: the protocol's end, or the cold start's convergence
         self.ready_s = protocol_start_s + settings.restart_settle_s if self.resumed else float(self.facing_grid_s[-1])
@@ -228,6 +208,27 @@ class StreamingFrontEnd:
         frames = {s: on_grid[:, i] for i, s in enumerate(self.sensors)}
         frame_rate_hz = 1.0 / float(np.median(np.diff(frame_times_s))) if len(frame_times_s) > 1 else 0.0
         return self.calibration.segment_orientations(frames, frame_rate_hz)
+
+    def frame_tokens(self, before_s: float, t_s: float, preset: Preset) -> tuple[np.ndarray, SegmentOrientations]:
+        """A live frame in one compiled pass (``imu_pose.live_frame``): the (T, 3) tokens of
+        ``preset`` at ``t_s``, ``joint_tokens(orientations)[-1]``, and those ``orientations``, the
+        segments' at ``before_s`` and ``t_s`` (for the rates), the masked right shank's the identity.
+        The front end's sensors must be the preset's, once calibrated."""
+        if self.calibration is None:
+            raise CalibrationError("the stream has not yet passed the calibration protocol")
+        if self._live is None or self._live[0] is not self.calibration or self._live[1] is not preset:
+            segments = (*self.sensors, "r_shank")
+            column = {s: i for i, s in enumerate(segments)}
+            children = np.array([column[child] for child, _ in preset.joints])
+            parents = np.array([column[parent] for _, parent in preset.joints])
+            to_canonical, mounts_inverse = self.calibration.turns(tuple(self.sensors))
+            self._live = (self.calibration, preset, segments, (to_canonical, mounts_inverse, children, parents))
+        _, _, segments, constants = self._live
+        tracks, rate_hz = _stacked(list(self.sensors.values())), 1.0 / (t_s - before_s)
+        tokens, quats = live_frame.frame_tokens(
+            *tracks, np.array([before_s, t_s]), self.frame_snap_s, *constants, segments.index("pelvis"), rate_hz
+        )
+        return tokens, SegmentOrientations(rate_hz, segments, quats)
 
     def present(self, t_s: float) -> dict[str, bool]:
         """Per segment: whether its sensor has samples from before ``t_s`` since its latest gap and up

@@ -1,10 +1,11 @@
-"""Quaternion arithmetic on plain arrays, for the few small products of the streaming hot path.
+"""Quaternion arithmetic on plain arrays: joint tokens, calibration turns and thigh angles.
 
 scipy's ``Rotation`` is the reference everywhere else, and these functions are tested equal to it
 (``tests/test_quaternions.py``). They exist because a ``Rotation`` of a dozen quaternions spends
 most of its time building itself (array-API dispatch, validation, normalisation: about 30 µs per
-construction or product), and the service makes a few such products per device and frame: through
-``Rotation`` the front end's per-frame work was about 1 ms, most of a frame's budget.
+construction or product), which the service once paid several times a device and frame. The live
+frame is now compiled (``imu_pose.live_frame``); these are its reference, and the path of whole
+recordings (evaluation, training data).
 
 Quaternions are scipy's order, [x, y, z, w], unit length, in arrays of shape (..., 4); rotation
 vectors are (..., 3) in radians. A product ``multiply(a, b)`` is the rotation ``a * b`` of scipy
@@ -62,9 +63,3 @@ def as_matrix(q: np.ndarray) -> np.ndarray:
         [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
     ]
     return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    """(..., 4) ``q0 · exp(α log(q0⁻¹ q1))`` for (...,) fractions α: scipy ``Slerp``'s arithmetic."""
-    step = as_rotvec(multiply(inverse(q0), q1)) * alpha[..., None]
-    return multiply(q0, from_rotvec(step))

@@ -43,7 +43,14 @@ from imu_pose.segments import SEGMENTS
 from service.calibration_store import CalibrationStore
 from service.inbox import Inbound, Inbox
 from service.messages import ImuBatch, KneeEstimate, parse_imu_batch
-from service.pipeline import DevicePipeline, PendingFrame, PipelineSettings, aepm_samples, prefixes_wanted
+from service.pipeline import (
+    DevicePipeline,
+    PendingFrame,
+    PipelineSettings,
+    aepm_samples,
+    compile_live_kernels,
+    prefixes_wanted,
+)
 from service.sensor_clock import LEAD_TOLERANCE_S, SensorClockWatch, SensorOffsets
 from service.settings import DEVICE_NAME, ServeSettings
 from service.zenoh_session import open_session
@@ -112,6 +119,7 @@ class Daemon:
         self.preset = PRESETS[settings.sensors]
         self.any_device = settings.served == ["*"]
         self.estimator = WindowEstimator(model)  # built once: new calibrations reuse them
+        compile_live_kernels()
         self.thigh_estimator = ThighEstimator(thigh) if thigh else None
         self.devices: dict[str, DeviceState] = {}
         self._lock = threading.Lock()  # the worker's state, against status queries

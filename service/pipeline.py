@@ -39,12 +39,12 @@ from aepm.windows import MODEL_RATE_HZ, flexion_from_knee_token
 from fusion.calibrated import CalibratedFusion
 from fusion.calibrated import SourceEstimate as RawEstimate
 from fusion.kalman import FusionSettings
-from fusion.thigh import ThighEstimator, thigh_features
+from fusion.thigh import ThighEstimator, frame_thigh_features
 from fusion.variance import SourceCalibrations
+from imu_pose import live_frame
 from imu_pose.calibration import Calibration
-from imu_pose.canonical import SegmentOrientations
 from imu_pose.front_end import StreamingFrontEnd
-from imu_pose.presets import PRESETS, joint_tokens
+from imu_pose.presets import PRESETS
 from service.messages import ImuBatch, KneeEstimate, SourceEstimate
 
 
@@ -175,19 +175,15 @@ class DevicePipeline:
 
     def _frame(self, index: int, received_s: float) -> PendingFrame:
         t_s = self.frame_time_s(index)
-        times = np.array([self.frame_time_s(index - 1), t_s])  # the frame before gives the rates
-        before, now = self.front.present(times[0]), self.front.present(t_s)
+        before_s = self.frame_time_s(index - 1)  # the frame before gives the rates
+        before, now = self.front.present(before_s), self.front.present(t_s)
         present = {s: before[s] and now[s] for s in now}
-        front = self.front.orientations(times)
-        self.front.forget_before(times[0])
-        shank = np.broadcast_to([0.0, 0.0, 0.0, 1.0], (2, 1, 4))  # the prosthesis: masked, any value
-        orientations = SegmentOrientations(
-            MODEL_RATE_HZ, (*front.segments, "r_shank"), np.concatenate([front.quats, shank], axis=1)
-        )
+        tokens, orientations = self.front.frame_tokens(before_s, t_s, self.preset)
+        self.front.forget_before(before_s)
         if all(present.values()):
             if self._window_end != index - 1:
                 self.window.clear()  # frames were skipped: a window is of consecutive frames
-            self.window.append(joint_tokens(orientations, self.preset)[-1].astype(np.float32))
+            self.window.append(tokens.astype(np.float32))
             self._window_end = index
         else:
             self.window.clear()  # a window of stale frames is no window: 25 fresh ones again
@@ -202,7 +198,7 @@ class DevicePipeline:
         if self.thigh is not None:
             if present["r_thigh"]:
                 thigh_quats = orientations.quats[:, orientations.segments.index("r_thigh")]  # (2, 4)
-                self.thigh_window.append(thigh_features(thigh_quats, MODEL_RATE_HZ)[-1])
+                self.thigh_window.append(frame_thigh_features(thigh_quats, MODEL_RATE_HZ))
             else:
                 self.thigh_window.clear()
             if len(self.thigh_window) == self.thigh_window.maxlen:
@@ -251,6 +247,13 @@ class DevicePipeline:
             thigh=_message(step.thigh), status=fused.status,
             latency_ms=(time.perf_counter() - frame.received_s) * 1e3,
         )  # fmt: skip
+
+
+def compile_live_kernels() -> None:
+    """The front end's and the thigh features' compiled kernels, compiled (or loaded) before the
+    first frame needs them (``imu_pose.live_frame``)."""
+    live_frame.compile_kernels()
+    frame_thigh_features(np.tile([0.0, 0.0, 0.0, 1.0], (2, 1)), MODEL_RATE_HZ)
 
 
 def _message(estimate: RawEstimate | None) -> SourceEstimate | None:

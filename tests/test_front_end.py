@@ -10,7 +10,7 @@ from aepm.windows import track_from_file, track_from_imu
 from imu_pose.calibration import CalibrationError
 from imu_pose.canonical import segment_orientations
 from imu_pose.datasets import describe
-from imu_pose.front_end import StreamingFrontEnd, _SensorTrack, run_front_end, searchsorted_rows, slerp_tracks
+from imu_pose.front_end import StreamingFrontEnd, _SensorTrack, run_front_end, slerp_tracks
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationFilter, OrientationSettings
 from imu_pose.presets import PRESETS, joint_tokens
@@ -164,7 +164,7 @@ def test_an_imu_track_scores_against_the_mocap_knee(data_root):
 
 
 def test_slerp_of_the_tracks_equals_scipys_slerp():
-    """The vectorised interpolation of the live path against scipy's ``Slerp``, the reference."""
+    """The compiled interpolation (live and offline) against scipy's ``Slerp``, the reference."""
     rng = np.random.default_rng(3)
     tracks = []
     for n in (1, 2, 40, 0):  # tracks of unequal lengths are padded; one without samples is the identity
@@ -206,18 +206,3 @@ def test_a_frame_time_next_to_a_sample_takes_that_sample_whatever_comes_after():
     early = _SensorTrack("pelvis", 100.0, False, OrientationSettings())
     early.times, early.wxyz = [times[:2]], [wxyz[:2]]  # the frame at 0.01 s before the sample at 0.0201 s
     assert same_rotation(slerp_tracks([early], grid_s[:1], snap_s=0.001)[0, 0], snapped[0])
-
-
-def test_the_searches_per_row_equal_numpys_both_small_and_large():
-    """One comparison of all (a live frame's few samples) or a search per row (a recording's grid):
-    either way ``np.searchsorted``'s left index, ties and padding (inf) included."""
-    rng = np.random.default_rng(5)
-    for n_samples, n_values in ((4, 2), (3000, 2000)):
-        times = np.sort(rng.choice(np.linspace(0.0, 1.0, 2 * n_samples), (3, n_samples)), axis=1)
-        times[1, n_samples // 2 :] = np.inf  # a shorter track, padded
-        values = np.concatenate([rng.uniform(-0.1, 1.1, (3, n_values - 1)), times[:, :1]], axis=1)  # a tie
-        expected = np.stack([np.searchsorted(row, v) for row, v in zip(times, values, strict=True)])
-        np.testing.assert_array_equal(searchsorted_rows(times, values), expected)
-        np.testing.assert_array_equal(
-            searchsorted_rows(times, values[0]), np.stack([np.searchsorted(r, values[0]) for r in times])
-        )

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imu_pose import quaternions
+from imu_pose import live_frame, quaternions
 
 
 def _rotations(n: int, seed: int) -> Rotation:
@@ -55,11 +55,19 @@ def test_turns_about_y_equal_scipys(angle_rad: float):
     _same_rotation(quaternions.about_y(angles), Rotation.from_euler("y", angles[:, None]).as_quat())
 
 
-def test_matrices_and_slerp_equal_scipys():
+def test_matrices_equal_scipys():
     rotations = _rotations(64, 4)
     np.testing.assert_allclose(quaternions.as_matrix(rotations.as_quat()), rotations.as_matrix(), atol=1e-12)
     assert quaternions.as_matrix(rotations.as_quat()[:60].reshape(5, 12, 4)).shape == (5, 12, 3, 3)
+
+
+def test_compiled_slerp_equals_scipys_through_tiny_turns_and_half_turns():
+    """``live_frame.interpolate_tracks``, one two-sample track per pair, each at its own fraction."""
     q0, q1 = _rotations(64, 5), _rotations(64, 6)
     alpha = np.random.default_rng(6).uniform(0.0, 1.0, len(q0))
     reference = q0 * Rotation.from_rotvec((q0.inv() * q1).as_rotvec() * alpha[:, None])
-    _same_rotation(quaternions.slerp(q0.as_quat(), q1.as_quat(), alpha), reference.as_quat(), atol=1e-9)
+    times = np.tile([0.0, 1.0], (len(q0), 1))
+    wxyz = np.stack([q0.as_quat(), q1.as_quat()], axis=1)[..., [3, 0, 1, 2]]  # (S, 2, 4)
+    out = live_frame.interpolate_tracks(times, wxyz, np.ones(len(q0), dtype=np.int64), alpha, 0.0)  # (F, S, 4)
+    mine = out[np.arange(len(q0)), np.arange(len(q0))][:, [1, 2, 3, 0]]
+    _same_rotation(mine, reference.as_quat(), atol=1e-9)
