@@ -22,6 +22,7 @@ frame). This script's own publishing shares the 2 cores with the daemon.
 """
 
 import argparse
+import gc
 import json
 import os
 import signal
@@ -85,13 +86,18 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
     session = (
         open_session("client", [], [endpoint]) if router else open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
     )
-    received: list[tuple[float, str, dict]] = []  # (arrival, device, estimate)
+    received: list[tuple[float, str, bytes]] = []  # (arrival, key, estimate), parsed after the run
 
     def on_estimate(sample: zenoh.Sample) -> None:
-        received.append((time.monotonic(), str(sample.key_expr).split("/")[1], json.loads(sample.payload.to_bytes())))
+        received.append((time.monotonic(), str(sample.key_expr), sample.payload.to_bytes()))
 
     subscriber = session.declare_subscriber("kneestream/*/knee/estimate", on_estimate)
     time.sleep(1.5)  # the peers find each other
+    # The replay's messages live until the end: out of the collector's sight, so that no full
+    # collection of them (0.1-0.2 s with 6 devices) stalls the sending and bursts the frames it held
+    # back into the daemons (the daemon freezes its own start-up objects alike).
+    gc.collect()
+    gc.freeze()
     publishers = {key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                   for key in {m.key for m in messages}}  # fmt: skip
     started = time.monotonic()
@@ -113,7 +119,9 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
     for process in processes:
         process.communicate("", timeout=30)
 
-    estimates = [(at, d, e) for at, d, e in received if e["status"] in ("ok", "degraded")]
+    gc.unfreeze()
+    parsed = ((at, key.split("/")[1], json.loads(payload)) for at, key, payload in received)
+    estimates = [(at, d, e) for at, d, e in parsed if e["status"] in ("ok", "degraded")]
     latency = np.array([e["latency_ms"] for _, _, e in estimates])
     end_to_end = np.array([(at - started - e["t"]) * 1e3 for at, _, e in estimates])
     last_s = min(s.t_s[-1] for s in suit.streams.values())
