@@ -12,6 +12,14 @@ COPY aepm aepm
 COPY fusion fusion
 COPY service service
 RUN pip install --no-cache-dir . && useradd --system kneestream
+# numba caches the live frame's compiled kernels (imu_pose/live_frame.py) beside their source, or
+# in the user's cache: neither is writable for a system user in an installed image, where numba
+# would refuse to import them. So a cache of its own, filled now from the installed package (run
+# from /, not this source copy, whose paths the cache would be keyed on), and the daemon starts
+# without compiling.
+ENV NUMBA_CACHE_DIR=/var/cache/kneestream/numba
+RUN cd / && python -c "from service.pipeline import compile_live_kernels; compile_live_kernels()" \
+    && chown -R kneestream /var/cache/kneestream
 USER kneestream
 ENTRYPOINT ["kneestream"]
 CMD ["serve"]
