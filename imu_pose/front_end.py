@@ -222,12 +222,12 @@ class StreamingFrontEnd:
             children = np.array([column[child] for child, _ in preset.joints])
             parents = np.array([column[parent] for _, parent in preset.joints])
             to_canonical, mounts_inverse = self.calibration.turns(tuple(self.sensors))
-            self._live = (self.calibration, preset, segments, (to_canonical, mounts_inverse, children, parents))
+            constants = (to_canonical, mounts_inverse, children, parents, column["pelvis"])
+            self._live = (self.calibration, preset, segments, constants)
         _, _, segments, constants = self._live
         tracks, rate_hz = _stacked(list(self.sensors.values())), 1.0 / (t_s - before_s)
-        tokens, quats = live_frame.frame_tokens(
-            *tracks, np.array([before_s, t_s]), self.frame_snap_s, *constants, segments.index("pelvis"), rate_hz
-        )
+        grid_s = np.array([before_s, t_s])
+        tokens, quats = live_frame.frame_tokens(*tracks, grid_s, self.frame_snap_s, *constants, rate_hz)
         return tokens, SegmentOrientations(rate_hz, segments, quats)
 
     def present(self, t_s: float) -> dict[str, bool]:
