@@ -36,6 +36,10 @@ class Scores:
     mean_rmse_deg: float
     best_rmse_deg: float
     euler3_rmse_deg: float | None
+    # The "RMSE" of the paper's published code (its train.py): per frame the root mean square of
+    # the three Euler errors, then the mean over frames (not the root of the mean square over
+    # them), which we believe its tables report (README, "The AEPM model").
+    euler3_frame_rms_deg: float | None
     coverage_1sigma: float
     coverage_2sigma: float
     nll: float
@@ -100,11 +104,13 @@ def score(estimate: TrackEstimate) -> Scores:
     z = np.abs(error) / estimate.std_deg
     nll = 0.5 * np.log(2 * np.pi * estimate.std_deg**2) + 0.5 * z**2
     euler = estimate.mean_euler_deg
+    euler_error = None if euler is None else euler - estimate.truth_euler_deg  # (F', 3)
     return Scores(
         n_frames=len(error),
         mean_rmse_deg=float(np.sqrt(np.mean(error**2))),
         best_rmse_deg=float(np.sqrt(np.mean(best**2))),
-        euler3_rmse_deg=None if euler is None else float(np.sqrt(np.mean((euler - estimate.truth_euler_deg) ** 2))),
+        euler3_rmse_deg=None if euler_error is None else float(np.sqrt(np.mean(euler_error**2))),
+        euler3_frame_rms_deg=None if euler_error is None else float(np.mean(np.sqrt(np.mean(euler_error**2, axis=1)))),
         coverage_1sigma=float(np.mean(z <= 1.0)),
         coverage_2sigma=float(np.mean(z <= 2.0)),
         nll=float(np.mean(nll)),

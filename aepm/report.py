@@ -31,49 +31,59 @@ def build_report(
     }  # fmt: skip
 
 
+# The three ways a knee error is put beside the paper's figures: our flexion RMSE, the RMSE over
+# the three Euler angles, and the measure of the paper's published code (``Scores``).
+PAPER_COMPARISONS = (
+    ("mean_rmse_deg", "mean RMSE (flexion)"),
+    ("euler3_rmse_deg", "euler3 RMSE"),
+    ("euler3_frame_rms_deg", "euler3 frame RMS (the paper code's measure)"),
+)
+
+
 def markdown_table(report: dict) -> str:
-    """Per category: our mean, best and euler3 RMSE beside the paper's mean RMSE where it has one."""
+    """Per category: our mean, best and Euler errors beside the paper's mean RMSE where it has one."""
     lines = [
         f"Estimator `{report['estimator']}`, sensors `{report['sensors']}`, input `{report['input']}`, "
-        f"last-frame protocol. RMSE in degrees of right-knee flexion; euler3 over the three Grood-Suntay angles.",
+        f"last-frame protocol. RMSE in degrees of right-knee flexion; euler3 over the three Grood-Suntay "
+        "angles; frame RMS: per frame the RMS of the three Euler errors, averaged over frames (the paper "
+        "code's measure).",
         "",
-        "| category | frames | mean RMSE | paper mean RMSE | best RMSE | euler3 RMSE | ±1σ | ±2σ | NLL | z² |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| category | frames | mean RMSE | best RMSE | euler3 RMSE | euler3 frame RMS | paper | ±1σ | ±2σ | NLL | z² |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    ours_vs_paper, euler3_vs_paper = [], []
+    pairs: dict[str, list[tuple[float, float]]] = {key: [] for key, _ in PAPER_COMPARISONS}
     for name, s in report["categories"].items():
         paper = H36M_S5_MEAN_RMSE_DEG.get(name)
-        if paper is not None:
-            ours_vs_paper.append((s["mean_rmse_deg"], paper))
-            if s["euler3_rmse_deg"] is not None:
-                euler3_vs_paper.append((s["euler3_rmse_deg"], paper))
-        lines.append(
-            f"| {name} | {s['n_frames']} | {s['mean_rmse_deg']:.2f} | {'' if paper is None else f'{paper:.2f}'} "
-            f"| {s['best_rmse_deg']:.2f} | {_number(s['euler3_rmse_deg'])} | {s['coverage_1sigma']:.2f} "
-            f"| {s['coverage_2sigma']:.2f} | {s['nll']:.2f} | {s['mean_z2']:.2f} |"
-        )
+        for key in pairs:
+            if paper is not None and s.get(key) is not None:
+                pairs[key].append((s[key], paper))
+        lines.append(f"| {name} | {s['n_frames']} | {_row(s, '' if paper is None else f'{paper:.2f}')} |")
     o = report["overall"]
-    lines.append(
-        f"| **overall** | {o['n_frames']} | **{o['mean_rmse_deg']:.2f}** | | {o['best_rmse_deg']:.2f} "
-        f"| {_number(o['euler3_rmse_deg'])} | {o['coverage_1sigma']:.2f} | {o['coverage_2sigma']:.2f} "
-        f"| {o['nll']:.2f} | {o['mean_z2']:.2f} |"
-    )
-    for pairs, metric in ((ours_vs_paper, "mean RMSE (flexion)"), (euler3_vs_paper, "euler3 RMSE")):
-        if pairs:
-            ours, paper = np.mean([p[0] for p in pairs]), np.mean([p[1] for p in pairs])
-            better = sum(a < b for a, b in pairs)
+    lines.append(f"| **overall** | {o['n_frames']} | {_row(o, '')} |")
+    for key, metric in PAPER_COMPARISONS:
+        if pairs[key]:
+            ours, paper = np.mean([p[0] for p in pairs[key]]), np.mean([p[1] for p in pairs[key]])
+            better = sum(a < b for a, b in pairs[key])
             lines += [
                 "",
-                f"Our {metric} over the {len(pairs)} categories the paper reports: ours {ours:.2f}, paper "
-                f"{paper:.2f}; ours lower in {better} of {len(pairs)}.",
+                f"Our {metric} over the {len(pairs[key])} categories the paper reports: ours {ours:.2f}, paper "
+                f"{paper:.2f}; ours lower in {better} of {len(pairs[key])}.",
             ]
-    if euler3_vs_paper:
+    if pairs["euler3_frame_rms_deg"]:
         lines += [
             "",
-            "The paper's code scores the knee's three Euler angles, two of them forced to zero, averaged per "
-            'frame: we believe its figures compare with our euler3 RMSE (README, "The AEPM model").',
+            "The paper's published code scores the knee's three Euler angles, RMS per frame, averaged over "
+            'frames: we believe its figures compare with our euler3 frame RMS (README, "The AEPM model").',
         ]
     return "\n".join(lines) + "\n"
+
+
+def _row(s: dict, paper: str) -> str:
+    return (
+        f"{s['mean_rmse_deg']:.2f} | {s['best_rmse_deg']:.2f} | {_number(s['euler3_rmse_deg'])} "
+        f"| {_number(s.get('euler3_frame_rms_deg'))} | {paper} | {s['coverage_1sigma']:.2f} "
+        f"| {s['coverage_2sigma']:.2f} | {s['nll']:.2f} | {s['mean_z2']:.2f}"
+    )
 
 
 def _number(value: float | None) -> str:

@@ -32,6 +32,9 @@ PAPER = AEPMConfig(n_heads=8, causal=False, fused_attention=False)
 FAST = TrainSettings().model_config()
 SPAN_SETTINGS = TrainSettings(temporal_span=7, sequence_frames=32, batch_size=64)
 SPAN = SPAN_SETTINGS.model_config()
+# The paper's own code on this machine (batch 128, 2 threads; DESIGN.md): it is not run here, as
+# its code is not ours to copy, so its rate is the measured figure.
+PAPER_CODE_WINDOWS_PER_S = 35.0
 
 
 def training_windows_per_s(config: AEPMConfig, steps: int, settings: TrainSettings | None = None) -> float:
@@ -103,9 +106,10 @@ def main() -> None:
     span_ms = streaming_latency_ms(SPAN, "stream")
     print(f"fast path: {FAST}")
     print(f"span: {SPAN}")
-    print("                                      paper-faithful     fast   ratio")
-    print(f"training (windows/s, 2t)              {paper_rate:14.0f} {fast_rate:8.0f} {fast_rate / paper_rate:6.2f}x")
-    print(f"training, span on sequences           {paper_rate:14.0f} {span_rate:8.0f} {span_rate / paper_rate:6.2f}x")
+    print("                                      paper-faithful     fast   ratio   vs the paper's code (35/s)")
+    for label, rate in (("training (windows/s, 2t)", fast_rate), ("training, span on sequences", span_rate)):
+        code_ratio = rate / PAPER_CODE_WINDOWS_PER_S
+        print(f"{label:37} {paper_rate:14.0f} {rate:8.0f} {rate / paper_rate:6.2f}x {code_ratio:6.1f}x")
     for path, label in (("window", "one window"), ("next", "stream: after the last frame"),
                         ("prefix", "stream: between frames")):  # fmt: skip
         print(f"{label + ' (ms, 1t)':37} {paper_ms:14.2f} {fast_ms[path]:8.2f} {paper_ms / fast_ms[path]:6.2f}x")

@@ -8,7 +8,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from aepm.evaluate import estimate_track, score
+from aepm.evaluate import TrackEstimate, estimate_track, score
 from aepm.model import AEPM, AEPMConfig, reparameterise
 from aepm.reference import reference_forward
 from aepm.serving import WindowEstimator
@@ -224,6 +224,19 @@ def test_evaluation_scores_a_perfect_and_a_wrong_estimate():
     assert 0 <= scores.coverage_1sigma <= scores.coverage_2sigma <= 1
 
 
+def test_the_paper_codes_measure_averages_each_frames_rms_over_the_three_euler_angles():
+    # Two frames, Euler errors (3, 4, 0) and (0, 0, 0) deg: frame RMS 5/sqrt(3) and 0, so the mean
+    # over frames is 5/(2 sqrt(3)), where the RMSE over frames and angles is 5/sqrt(6).
+    truth = np.zeros((2, 3))
+    estimate = TrackEstimate(
+        truth_deg=np.zeros(2), samples_deg=np.zeros((10, 2)), mean_deg=np.zeros(2), std_deg=np.ones(2),
+        truth_euler_deg=truth, mean_euler_deg=np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 0.0]]),
+    )  # fmt: skip
+    scores = score(estimate)
+    assert scores.euler3_frame_rms_deg == pytest.approx(5 / (2 * np.sqrt(3)))
+    assert scores.euler3_rmse_deg == pytest.approx(5 / np.sqrt(6))
+
+
 def test_flexion_of_knee_tokens_equals_scipys_grood_suntay_angle():
     from scipy.spatial.transform import Rotation
 
@@ -276,7 +289,11 @@ def test_evaluate_and_attention_commands_write_their_outputs(tmp_path):
     table = report.with_suffix(".md").read_text()
     assert "| walking |" in table
     walking = content["categories"]["walking"]
-    metrics = (("mean RMSE (flexion)", walking["mean_rmse_deg"]), ("euler3 RMSE", walking["euler3_rmse_deg"]))
+    metrics = (
+        ("mean RMSE (flexion)", walking["mean_rmse_deg"]),
+        ("euler3 RMSE", walking["euler3_rmse_deg"]),
+        ("euler3 frame RMS (the paper code's measure)", walking["euler3_frame_rms_deg"]),
+    )
     for metric, ours in metrics:
         # beside the paper's figure for walking, 3.45 deg, in either metric: like with like as well
         assert f"Our {metric} over the 1 categories the paper reports: ours {ours:.2f}, paper 3.45" in table

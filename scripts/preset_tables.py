@@ -1,0 +1,63 @@
+"""The sensor presets beside the paper's joint-quantity and CMU tables.
+
+    python scripts/preset_tables.py REPORT.json...
+
+Each report is ``kneestream evaluate`` of a shipped model, on Human3.6M S5 or on CMU subjects 3
+and 6 (``cmu_bvh/03_01``, ``03_02``, ``06_01``), from either input. Prints Markdown: per report,
+the knee's flexion RMSE, euler3 RMSE and the paper code's measure (the frame RMS of the three
+Euler errors, averaged over frames), beside the paper's figure for the nearest number of joints
+(S5: 15 for ``paper`` and ``full``, 8 for ``sparse8``, 4 for ``legs4``) or for the CMU subject.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+from aepm.paper_results import CMU_MEAN_RMSE_DEG, JOINT_QUANTITY_MEAN_RMSE_DEG
+
+# The paper's input joints nearest to each preset's tokens (the paper's joint-quantity table):
+# `sparse8` holds the paper's 8-joint set (root, hips, left knee, lower back, neck, shoulders)
+# and `legs4` its 4-joint set (hips, left knee, lower back: our pelvis carries the last).
+NEAREST_PAPER_JOINTS = {"paper": 15, "full": 15, "sparse8": 8, "legs4": 4}
+CMU_SUBJECT = {"03": "uneven terrain (subject 3)", "06": "basketball (subject 6)"}
+MEASURES = ("mean_rmse_deg", "euler3_rmse_deg", "euler3_frame_rms_deg")
+
+
+def _cells(scores: dict) -> str:
+    return " | ".join("–" if scores.get(m) is None else f"{scores[m]:.2f}" for m in MEASURES)
+
+
+def main() -> int:
+    if len(sys.argv) < 2:
+        print(__doc__, file=sys.stderr)
+        return 2
+    try:
+        reports = [json.loads(Path(p).read_text()) for p in sys.argv[1:]]
+    except (OSError, ValueError) as error:
+        print(f"preset_tables: {error}", file=sys.stderr)
+        return 2
+    print("Knee error (deg), last-frame protocol. S5: the average over its 13 actions (the paper's over 15).\n")
+    print("| preset | input | S5 flexion RMSE | euler3 RMSE | euler3 frame RMS | walking flexion RMSE "
+          "| euler3 RMSE | euler3 frame RMS | paper (its joints) |")  # fmt: skip
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    for report in reports:
+        if "walking" not in report["categories"]:
+            continue  # not an S5 report
+        joints = NEAREST_PAPER_JOINTS[report["sensors"]]
+        paper = f"{JOINT_QUANTITY_MEAN_RMSE_DEG[joints]:.2f} ({joints})"
+        walking = _cells(report["categories"]["walking"])
+        print(f"| {report['sensors']} | {report['input']} | {_cells(report['overall'])} | {walking} | {paper} |")
+    print("\n| preset | input | CMU recording | flexion RMSE | euler3 RMSE | euler3 frame RMS | paper |")
+    print("|---|---|---|---:|---:|---:|---:|")
+    for report in reports:
+        for path, scores in report["files"].items():
+            name = Path(path).name.split(".")[0]
+            subject = CMU_SUBJECT.get(name.split("_")[0]) if "cmu" in path else None
+            if subject is not None:
+                paper = CMU_MEAN_RMSE_DEG[subject]
+                print(f"| {report['sensors']} | {report['input']} | {name} | {_cells(scores)} | {paper:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
