@@ -28,8 +28,9 @@ def test_shipped_model_matches_its_card(data_root, name):
         file = describe(data_root / f"h36m/S5/{name}.txt.xz")
         scores.append(score(estimate_track(model, track_from_file(file, preset), preset)).as_dict())
     walking = average(scores)
-    expected = card["evaluation"]["categories"]["walking"]["mean_rmse_deg"]
-    assert walking["mean_rmse_deg"] == pytest.approx(expected, abs=0.01)
+    for measure in ("mean_rmse_deg", "euler3_frame_rms_deg"):  # flexion RMSE, and the paper code's measure
+        expected = card["evaluation"]["categories"]["walking"][measure]
+        assert walking[measure] == pytest.approx(expected, abs=0.01)
 
 
 def test_shipped_thigh_estimator_matches_its_card(data_root):
