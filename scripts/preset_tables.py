@@ -27,6 +27,12 @@ def _cells(scores: dict) -> str:
     return " | ".join("–" if scores.get(m) is None else f"{scores[m]:.2f}" for m in MEASURES)
 
 
+def _model(report: dict) -> str:
+    """The weights' name (a shipped model's is its file's), with the preset where they differ."""
+    name = Path(report["weights"]["path"]).stem
+    return name if name.startswith(report["sensors"]) else f"{name} ({report['sensors']})"
+
+
 def main() -> int:
     if len(sys.argv) < 2:
         print(__doc__, file=sys.stderr)
@@ -37,7 +43,7 @@ def main() -> int:
         print(f"preset_tables: {error}", file=sys.stderr)
         return 2
     print("Knee error (deg), last-frame protocol. S5: the average over its 13 actions (the paper's over 15).\n")
-    print("| preset | input | S5 flexion RMSE | euler3 RMSE | euler3 frame RMS | walking flexion RMSE "
+    print("| model | input | S5 flexion RMSE | euler3 RMSE | euler3 frame RMS | walking flexion RMSE "
           "| euler3 RMSE | euler3 frame RMS | paper (its joints) |")  # fmt: skip
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for report in reports:
@@ -46,8 +52,8 @@ def main() -> int:
         joints = NEAREST_PAPER_JOINTS[report["sensors"]]
         paper = f"{JOINT_QUANTITY_MEAN_RMSE_DEG[joints]:.2f} ({joints})"
         walking = _cells(report["categories"]["walking"])
-        print(f"| {report['sensors']} | {report['input']} | {_cells(report['overall'])} | {walking} | {paper} |")
-    print("\n| preset | input | CMU recording | flexion RMSE | euler3 RMSE | euler3 frame RMS | paper |")
+        print(f"| {_model(report)} | {report['input']} | {_cells(report['overall'])} | {walking} | {paper} |")
+    print("\n| model | input | CMU recording | flexion RMSE | euler3 RMSE | euler3 frame RMS | paper |")
     print("|---|---|---|---:|---:|---:|---:|")
     for report in reports:
         for path, scores in report["files"].items():
@@ -55,7 +61,7 @@ def main() -> int:
             subject = CMU_SUBJECT.get(name.split("_")[0]) if "cmu" in path else None
             if subject is not None:
                 paper = CMU_MEAN_RMSE_DEG[subject]
-                print(f"| {report['sensors']} | {report['input']} | {name} | {_cells(scores)} | {paper:.2f} |")
+                print(f"| {_model(report)} | {report['input']} | {name} | {_cells(scores)} | {paper:.2f} |")
     return 0
 
 
