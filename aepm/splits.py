@@ -1,8 +1,8 @@
 """Train, validation and test files per dataset, as laid down in ``splits.toml``.
 
 A file is in exactly one of train, validation and test: test wins over validation, validation
-over train, and the exclusions (leaks of test subjects) remove a file from train and validation
-alike. The ``calibration`` split is subjects held out of training when asked (``hold_out``), for
+over train, and the exclusions (leaks of test subjects, copies of test files) remove a file from
+train, validation and calibration alike. The ``calibration`` split is subjects held out of training when asked (``hold_out``), for
 recalibrating variances on people the model never saw; it may overlap validation, never test.
 """
 
@@ -36,7 +36,8 @@ def split_files(
             relative = file.path.relative_to(folder).as_posix()
             held_out = any(fnmatch(relative, pattern) for pattern in rule.get("calibration", []))
             if split == "calibration":
-                if held_out and _split_of(relative, rule) != "test":
+                excluded = any(fnmatch(relative, pattern) for pattern in rule.get("exclude", []))
+                if held_out and not excluded and _split_of(relative, rule) != "test":
                     chosen.append(file)
             elif _split_of(relative, rule) == split and not (hold_out and held_out and split == "train"):
                 chosen.append(file)

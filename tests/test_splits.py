@@ -33,3 +33,15 @@ def test_calibration_subjects_leave_training_only_when_held_out(data_root):
     assert not calibration & held_out_train
     assert calibration & {f.path for f in split_files(data_root, "train")}  # the paper's split keeps S11
     assert held_out_train < {f.path for f in split_files(data_root, "train")}
+
+
+def test_no_split_but_test_holds_a_test_files_bytes(data_root):
+    import hashlib
+
+    def digest(file) -> str:
+        return hashlib.sha256(file.path.read_bytes()).hexdigest()
+
+    test = {digest(f): f.path for f in split_files(data_root, "test")}
+    for split in ("train", "validation", "calibration"):
+        copies = [(f.path, test[d]) for f in split_files(data_root, split) if (d := digest(f)) in test]
+        assert not copies, f"{split} holds copies of test files: {copies}"
