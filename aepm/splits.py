@@ -2,10 +2,12 @@
 
 A file is in exactly one of train, validation and test: test wins over validation, validation
 over train, and the exclusions (leaks of test subjects, copies of test files) remove a file from
-train, validation and calibration alike. The ``calibration`` split is subjects held out of training when asked (``hold_out``), for
-recalibrating variances on people the model never saw; it may overlap validation, never test.
+train, validation and calibration alike. The ``calibration`` split is subjects held out of
+training when asked (``hold_out``), for recalibrating variances on people the model never saw; it
+may overlap validation, never test.
 """
 
+import hashlib
 import tomllib
 from fnmatch import fnmatch
 from importlib import resources
@@ -57,3 +59,20 @@ def _split_of(relative: str, rule: dict) -> str | None:
     if matches("train"):
         return "train"
     return None
+
+
+def copies_of_test_files(root: str | Path, datasets: tuple[str, ...] = DATASETS) -> dict[Path, list[Path]]:
+    """Test files whose bytes other files of the data repeat (sha256), with those copies. A model
+    trained on a copy has seen the test file: ``splits.toml`` excludes the known copies, and a
+    model trained before has no figure on unseen data for such a file."""
+
+    def digest(path: Path) -> str:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+
+    test = {file.path: digest(file.path) for file in split_files(root, "test", datasets)}
+    by_digest: dict[str, list[Path]] = {}
+    for dataset in datasets:
+        for file in discover(root, dataset):
+            if file.path not in test:
+                by_digest.setdefault(digest(file.path), []).append(file.path)
+    return {path: by_digest[d] for path, d in test.items() if d in by_digest}

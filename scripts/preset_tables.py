@@ -7,13 +7,20 @@ and 6 (``cmu_bvh/03_01``, ``03_02``, ``06_01``), from either input. Prints Markd
 the knee's flexion RMSE, euler3 RMSE and the paper code's measure (the frame RMS of the three
 Euler errors, averaged over frames), beside the paper's figure for the nearest number of joints
 (S5: 15 for ``paper`` and ``full``, 8 for ``sparse8``, 4 for ``legs4``) or for the CMU subject.
+Then, per S5 report, the paper code's measure over the actions none of whose files has a copy
+among the shared data's other files (``aepm.splits.copies_of_test_files``), beside the paper's
+figures for the same actions: for models trained before those copies left the training data.
 """
 
 import json
 import sys
 from pathlib import Path
 
-from aepm.paper_results import CMU_MEAN_RMSE_DEG, JOINT_QUANTITY_MEAN_RMSE_DEG
+import numpy as np
+
+from aepm.paper_results import CMU_MEAN_RMSE_DEG, H36M_S5_MEAN_RMSE_DEG, JOINT_QUANTITY_MEAN_RMSE_DEG
+from aepm.splits import copies_of_test_files
+from imu_pose.datasets import require_data_root
 
 # The paper's input joints nearest to each preset's tokens (the paper's joint-quantity table):
 # `sparse8` holds the paper's 8-joint set (root, hips, left knee, lower back, neck, shoulders)
@@ -39,6 +46,7 @@ def main() -> int:
         return 2
     try:
         reports = [json.loads(Path(p).read_text()) for p in sys.argv[1:]]
+        copied = {Path(path).name for path in copies_of_test_files(require_data_root())}
     except (OSError, ValueError) as error:
         print(f"preset_tables: {error}", file=sys.stderr)
         return 2
@@ -62,7 +70,25 @@ def main() -> int:
             if subject is not None:
                 paper = CMU_MEAN_RMSE_DEG[subject]
                 print(f"| {_model(report)} | {report['input']} | {name} | {_cells(scores)} | {paper:.2f} |")
+    _clean_actions(reports, copied)
     return 0
+
+
+def _clean_actions(reports: list[dict], copied: set[str]) -> None:
+    """The paper code's measure over the S5 actions with no copied file, ours beside the paper's."""
+    for report in reports:
+        if "walking" not in report["categories"]:
+            continue
+        touched = {report["files"][path]["category"] for path in report["files"] if Path(path).name in copied}
+        actions = [a for a in report["categories"] if a in H36M_S5_MEAN_RMSE_DEG and a not in touched]
+        ours = [report["categories"][a]["euler3_frame_rms_deg"] for a in actions]
+        paper = [H36M_S5_MEAN_RMSE_DEG[a] for a in actions]
+        better = sum(o < q for o, q in zip(ours, paper, strict=True))
+        print(
+            f"\n{_model(report)}, {report['input']}: over the {len(actions)} actions without copies (not "
+            f"{', '.join(sorted(touched))}), euler3 frame RMS {np.mean(ours):.2f} against the paper's "
+            f"{np.mean(paper):.2f}, lower in {better} of {len(actions)}."
+        )
 
 
 if __name__ == "__main__":

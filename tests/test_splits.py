@@ -1,4 +1,4 @@
-from aepm.splits import split_files
+from aepm.splits import copies_of_test_files, split_files
 
 
 def test_splits_are_disjoint_and_keep_test_subjects_out(data_root):
@@ -36,12 +36,9 @@ def test_calibration_subjects_leave_training_only_when_held_out(data_root):
 
 
 def test_no_split_but_test_holds_a_test_files_bytes(data_root):
-    import hashlib
-
-    def digest(file) -> str:
-        return hashlib.sha256(file.path.read_bytes()).hexdigest()
-
-    test = {digest(f): f.path for f in split_files(data_root, "test")}
+    copies = copies_of_test_files(data_root)
+    # the Human3.6M copies found on 2026-12-14: S5 posing (S6's), smoking (S8's), sittingdown_2 (S11's)
+    assert {path.name for path in copies} >= {"posing_1.txt.xz", "smoking_2.txt.xz", "sittingdown_2.txt.xz"}
+    held = {path for copy_paths in copies.values() for path in copy_paths}
     for split in ("train", "validation", "calibration"):
-        copies = [(f.path, test[d]) for f in split_files(data_root, split) if (d := digest(f)) in test]
-        assert not copies, f"{split} holds copies of test files: {copies}"
+        assert not held & {f.path for f in split_files(data_root, split)}, f"{split} holds copies of test files"
