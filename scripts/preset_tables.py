@@ -35,8 +35,10 @@ def _cells(scores: dict) -> str:
 
 
 def _model(report: dict) -> str:
-    """The weights' name (a shipped model's is its file's), with the preset where they differ."""
-    name = Path(report["weights"]["path"]).stem
+    """The weights' name (a shipped model's is its file's, a run's best its folder's), with the
+    preset where they differ."""
+    path = Path(report["weights"]["path"])
+    name = path.parent.name if path.stem == "best" else path.stem
     return name if name.startswith(report["sensors"]) else f"{name} ({report['sensors']})"
 
 
