@@ -1,14 +1,15 @@
 """The serving path: windows of raw tokens in, the samples of their last frame's knee out.
 
-At this model size most of a one-window call is operator overhead, so the path runs in ONNX
-Runtime (exported from the model once, at start-up, in a few seconds) and computes the last frame
+At this model size most of a one-window call is operator overhead, so whole windows run in ONNX
+Runtime (exported from the model once, at start-up, in a few seconds) and compute the last frame
 alone (``AEPM.last_frame_estimates``; a causal model is required). On this 2-core CPU, one
 thread, one window: 2.1 ms against 2.6 ms TorchScript (deprecated as of torch 2.13), 3.7 ms
 eager and 4.5 ms ``torch.export``; ``torch.compile`` is no faster and takes half a minute to
 start. A stream can do better still: with causal temporal attention nothing of a window's first
 F-1 frames depends on its last, so :meth:`WindowEstimator.prefixes` computes them while the last
 frame is awaited, and :meth:`WindowEstimator.next_frames` finishes the window from that frame
-alone (0.4 ms). All three are tested equal to the evaluation path; each takes any batch size.
+alone, in one compiled pass (``aepm.next_frame``: 0.2 ms against ONNX Runtime's 0.45). All three
+are tested equal to the evaluation path; each takes any batch size.
 """
 
 import io
@@ -20,6 +21,7 @@ import torch
 from torch import nn
 
 from aepm.model import AEPM
+from aepm.next_frame import NextFrameStep
 
 
 class _LastFrameKnee(nn.Module):
@@ -43,30 +45,6 @@ class _PrefixCache(nn.Module):
         return tuple(self.model.encode_prefix(self.model.normalise(prefixes)))
 
 
-class _NextFrameKnee(nn.Module):
-    def __init__(self, model: AEPM) -> None:
-        super().__init__()
-        self.model = model
-
-    def forward(self, frames: torch.Tensor, *cache: torch.Tensor) -> torch.Tensor:
-        """(B, T, C) raw tokens of the windows' last frames and their prefixes' cache -> (B, N, C)
-        raw knee-token samples."""
-        samples = self.model.next_frame_estimates(self.model.normalise(frames), list(cache))  # (B, N, 1, T, C)
-        return self.model.denormalise(samples)[:, :, 0, self.model.config.knee_index]
-
-
-class _StreamKnee(nn.Module):
-    def __init__(self, model: AEPM) -> None:
-        super().__init__()
-        self.model = model
-
-    def forward(self, frames: torch.Tensor, *cache: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """A span model's (B, T, C) raw tokens of the streams' newest frames and the cache of their
-        span-1 frames before -> (B, N, C) raw knee-token samples, and the next frame's cache."""
-        samples, following = self.model.stream_estimates(self.model.normalise(frames), list(cache))
-        return self.model.denormalise(samples)[:, :, 0, self.model.config.knee_index], *following
-
-
 def onnx_session(module: nn.Module, examples: tuple[torch.Tensor, ...], inputs: dict[str, str],
                  outputs: dict[str, str]) -> onnxruntime.InferenceSession:  # fmt: skip
     """``module`` exported to ONNX and loaded in ONNX Runtime on one thread. ``inputs`` and
@@ -88,8 +66,8 @@ class Prefix:
     """What :meth:`WindowEstimator.prefixes` computed of one window's first F-1 frames (of a span
     model: of the span-1 latest, all its next frame needs)."""
 
-    def __init__(self, cache: list[np.ndarray]) -> None:
-        self.cache = cache  # per layer the keys, then the values, each (T, heads, frames, D/heads)
+    def __init__(self, keys: np.ndarray, values: np.ndarray) -> None:
+        self.keys, self.values = keys, values  # per layer, token and head, each (L, T, heads, frames, D/heads)
 
 
 class WindowEstimator:
@@ -104,16 +82,10 @@ class WindowEstimator:
         self._kept_frames = config.temporal_span - 1 if self.streams else config.n_frames - 1
         window = torch.zeros(2, *self.shape)
         self._window = onnx_session(_LastFrameKnee(model), (window,), {"windows": "windows"}, {"samples": "windows"})
-        cache = [c[:, :, -self._kept_frames :] for c in _PrefixCache(model.eval())(window[:, :-1])]
         # the cache's first axis is B·T, a sequence per window and token
-        self._cache_names = {f"cache{i}": "sequences" for i in range(len(cache))}
-        self._prefix = onnx_session(_PrefixCache(model), (window[:, :-1],), {"prefixes": "windows"}, self._cache_names)
-        inputs = {"frames": "windows"} | self._cache_names
-        if self.streams:
-            outputs = {"samples": "windows"} | {f"next_cache{i}": "sequences" for i in range(len(cache))}
-            self._next = onnx_session(_StreamKnee(model), (window[:, -1], *cache), inputs, outputs)
-        else:
-            self._next = onnx_session(_NextFrameKnee(model), (window[:, -1], *cache), inputs, {"samples": "windows"})
+        cache_names = {f"cache{i}": "sequences" for i in range(2 * model.config.depth)}
+        self._prefix = onnx_session(_PrefixCache(model), (window[:, :-1],), {"prefixes": "windows"}, cache_names)
+        self._next = NextFrameStep(model)
 
     def __call__(self, window: np.ndarray) -> np.ndarray:
         """(N, C) knee-token samples (rotation vectors, or the paper preset's exp-map)."""
@@ -132,11 +104,13 @@ class WindowEstimator:
         if prefixes.shape[1:] != shape:
             raise ValueError(f"a window's prefix is {shape} tokens, not {prefixes.shape[1:]}")
         cache = self._prefix.run(None, {"prefixes": np.ascontiguousarray(prefixes, dtype=np.float32)})
-        return self._split([c[:, :, -self._kept_frames :] for c in cache], len(prefixes))
+        keys, values = (np.stack(cache[first::2])[:, :, :, -self._kept_frames :] for first in (0, 1))
+        return self._split(keys, values, len(prefixes))  # each (L, B·T, heads, frames, D/heads)
 
-    def _split(self, cache: list[np.ndarray], n_windows: int) -> list[Prefix]:
-        n_tokens = self.shape[1]  # each (B·T, heads, frames, D/heads), window-major
-        return [Prefix([c[i * n_tokens : (i + 1) * n_tokens] for c in cache]) for i in range(n_windows)]
+    def _split(self, keys: np.ndarray, values: np.ndarray, n_windows: int) -> list[Prefix]:
+        n_tokens = self.shape[1]  # the B·T axis window-major; each window's made contiguous once, here
+        rows = [slice(i * n_tokens, (i + 1) * n_tokens) for i in range(n_windows)]
+        return [Prefix(np.ascontiguousarray(keys[:, r]), np.ascontiguousarray(values[:, r])) for r in rows]
 
     def next_frames(self, frames: np.ndarray, prefixes: list[Prefix]) -> np.ndarray:
         """(B, T, C) the windows' last frames and their ``prefixes`` -> (B, N, C) knee-token samples,
@@ -148,12 +122,21 @@ class WindowEstimator:
         on, for its stream's next frame: nothing is computed twice."""
         if not self.streams:
             raise ValueError("streaming one frame at a time needs a span model")
-        samples, *following = self._run_next(frames, prefixes)
-        return samples, self._split(following, len(frames))
+        samples, keys, values, new_keys, new_values = self._run_next(frames, prefixes)
+        # the span-1 latest frames: the oldest falls out, this one comes in
+        keys = np.concatenate([keys, new_keys[:, :, :, None]], axis=3)[:, :, :, -self._kept_frames :]
+        values = np.concatenate([values, new_values[:, :, :, None]], axis=3)[:, :, :, -self._kept_frames :]
+        return samples, self._split(keys, values, len(frames))
 
-    def _run_next(self, frames: np.ndarray, prefixes: list[Prefix]) -> list[np.ndarray]:
+    def _run_next(self, frames: np.ndarray, prefixes: list[Prefix]) -> tuple[np.ndarray, ...]:
+        """-> the samples, the prefixes' keys and values together (L, B·T, heads, frames, D/heads), and
+        the frames' own (L, B·T, heads, D/heads)."""
         if frames.shape[1:] != self.shape[1:] or len(frames) != len(prefixes):
             raise ValueError(f"one frame of {self.shape[1:]} tokens per prefix, not {frames.shape}")
-        caches = zip(*(p.cache for p in prefixes), strict=True)
-        feed = {name: np.concatenate(layer) for name, layer in zip(self._cache_names, caches, strict=True)}
-        return self._next.run(None, {"frames": np.ascontiguousarray(frames, dtype=np.float32), **feed})
+        if len(prefixes) == 1:  # one device: nothing to gather
+            keys, values = prefixes[0].keys, prefixes[0].values
+        else:
+            keys = np.concatenate([p.keys for p in prefixes], axis=1)
+            values = np.concatenate([p.values for p in prefixes], axis=1)
+        samples, new_keys, new_values = self._next(frames, keys, values)
+        return samples, keys, values, new_keys, new_values

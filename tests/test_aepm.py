@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from aepm.evaluate import TrackEstimate, estimate_track, score
 from aepm.model import AEPM, AEPMConfig, reparameterise
+from aepm.next_frame import NextFrameStep
 from aepm.reference import reference_forward
 from aepm.serving import WindowEstimator
 from aepm.train import TrainSettings, loss_weights, train, window_loss
@@ -71,6 +72,31 @@ def test_a_prefix_then_its_last_frame_equal_the_whole_window(fused, span):
         torch.testing.assert_close(split, model.last_frame_estimates(windows), atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="causal"):
         AEPM(AEPMConfig(causal=False)).next_frame_estimates(windows[:, -1], cache)
+
+
+@pytest.mark.parametrize(("span", "n_heads"), [(0, 2), (7, 2), (7, 8)])
+def test_the_compiled_next_frame_step_equals_the_models(span, n_heads):
+    """``aepm.next_frame``, the service's step per frame, from raw tokens and the prefix's cache:
+    the samples of ``next_frame_estimates`` and the keys and values it appends, to 1e-5."""
+    torch.manual_seed(6)
+    model = AEPM(AEPMConfig(causal=True, n_heads=n_heads, temporal_span=span)).eval()
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.normal_(0.0, 0.3)
+        model.input_mean.normal_()  # buffers: the normalisation is the step's too
+        model.input_std.uniform_(0.5, 2.0)
+        raw = torch.randn(3, 25, 16, 3)
+        x = model.normalise(raw)
+        cache = [c[:, :, -(span - 1 if span else 24) :] for c in model.encode_prefix(x[:, :-1])]
+        extended = model.encode_next_frame(x[:, -1], cache)[1]
+        expected = model.denormalise(model.next_frame_estimates(x[:, -1], cache))[:, :, 0, 2]  # (B, N, C)
+    keys, values = (np.stack([c.numpy() for c in cache[first::2]]) for first in (0, 1))  # (L, B·T, H, n, D/H)
+    samples, new_keys, new_values = NextFrameStep(model)(raw[:, -1].numpy(), keys, values)
+    np.testing.assert_allclose(samples, expected.numpy(), atol=1e-5, rtol=0)
+    np.testing.assert_allclose(new_keys, np.stack([e[:, :, -1].numpy() for e in extended[0::2]]), atol=1e-5, rtol=0)
+    np.testing.assert_allclose(new_values, np.stack([e[:, :, -1].numpy() for e in extended[1::2]]), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="causal"):
+        NextFrameStep(AEPM(AEPMConfig()))
 
 
 def test_a_span_model_gives_every_window_of_a_sequence_in_one_pass():
@@ -339,7 +365,7 @@ def test_a_span_model_serves_a_stream_one_frame_at_a_time():
     serve = WindowEstimator(_random_causal_model(11, True, 7))
     tokens = np.random.default_rng(1).normal(size=(2, 45, 16, 3)).astype(np.float32)
     prefixes = serve.prefixes(tokens[:, :24])
-    assert serve.streams and prefixes[0].cache[0].shape == (16, 2, 6, 16)  # the span's latest frames only
+    assert serve.streams and prefixes[0].keys.shape == (4, 16, 2, 6, 16)  # the span's latest frames only
     for end in range(25, 46):
         samples, prefixes = serve.stream_frames(tokens[:, end - 1], prefixes)
         np.testing.assert_allclose(samples, serve.batch(tokens[:, end - 25 : end]), atol=1e-5)
