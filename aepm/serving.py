@@ -86,6 +86,10 @@ class WindowEstimator:
         cache_names = {f"cache{i}": "sequences" for i in range(2 * model.config.depth)}
         self._prefix = onnx_session(_PrefixCache(model), (window[:, :-1],), {"prefixes": "windows"}, cache_names)
         self._next = NextFrameStep(model)
+        # compiled now (or loaded from numba's cache), not on a stream's first frame
+        heads, head_dim = config.n_heads, config.embed_dim // config.n_heads
+        cache_shape = (config.depth, config.n_tokens, heads, self._kept_frames, head_dim)
+        self._next(window[:1, -1].numpy(), np.zeros(cache_shape, np.float32), np.zeros(cache_shape, np.float32))
 
     def __call__(self, window: np.ndarray) -> np.ndarray:
         """(N, C) knee-token samples (rotation vectors, or the paper preset's exp-map)."""
