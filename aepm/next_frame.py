@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from aepm.kernels import gelu, layer_norm, linear
 from aepm.model import AEPM
 
 BLOCK_EPS = 1e-6  # the transformer blocks' and the encoder's layer norms (aepm.model)
@@ -26,53 +27,10 @@ DECODER_EPS = 1e-5  # the decoders' layer norms: nn.LayerNorm's default
 
 
 @numba.njit(cache=True, fastmath=True)
-def _layer_norm(x: np.ndarray, weight: np.ndarray, bias: np.ndarray, eps: float) -> np.ndarray:
-    """(rows, D) -> (rows, D), each row normalised."""
-    out = np.empty_like(x)
-    width = x.shape[1]
-    for i in range(x.shape[0]):
-        mean = 0.0
-        for k in range(width):
-            mean += x[i, k]
-        mean /= width
-        var = 0.0
-        for k in range(width):
-            var += (x[i, k] - mean) ** 2
-        scale = 1.0 / math.sqrt(var / width + eps)
-        for k in range(width):
-            out[i, k] = (x[i, k] - mean) * scale * weight[k] + bias[k]
-    return out
-
-
-@numba.njit(cache=True, fastmath=True)
-def _gelu(x: np.ndarray) -> np.ndarray:
-    """torch's exact GELU, x·(1 + erf(x/√2))/2, elementwise on (rows, width). erf is Abramowitz and
-    Stegun's 7.1.26 (error under 1.5e-7, float32's rounding): a third of ``math.erf``'s cost, and
-    the step's largest part was its 14,000 erfs."""
-    out = np.empty_like(x)
-    for i in range(x.shape[0]):
-        for k in range(x.shape[1]):
-            v = x[i, k]
-            z = abs(v) * np.float32(0.70710677)
-            t = np.float32(1.0) / (np.float32(1.0) + np.float32(0.3275911) * z)
-            poly = ((((np.float32(1.061405429) * t - np.float32(1.453152027)) * t + np.float32(1.421413741)) * t
-                     - np.float32(0.284496736)) * t + np.float32(0.254829592)) * t  # fmt: skip
-            erf = np.float32(1.0) - poly * math.exp(-z * z)
-            out[i, k] = np.float32(0.5) * v * (np.float32(1.0) + (erf if v >= 0 else -erf))
-    return out
-
-
-@numba.njit(cache=True, fastmath=True)
-def _linear(x: np.ndarray, weight_t: np.ndarray, bias: np.ndarray) -> np.ndarray:
-    """(rows, in) @ (in, out) + (out,): ``weight_t`` is nn.Linear's weight transposed."""
-    return np.dot(x, weight_t) + bias
-
-
-@numba.njit(cache=True, fastmath=True)
 def _mlp(x: np.ndarray, block: tuple, layer: int) -> np.ndarray:
     _, _, _, _, _, _, norm2_w, norm2_b, fc1_t, fc1_b, fc2_t, fc2_b = block
-    y = _layer_norm(x, norm2_w[layer], norm2_b[layer], BLOCK_EPS)
-    return x + _linear(_gelu(_linear(y, fc1_t[layer], fc1_b[layer])), fc2_t[layer], fc2_b[layer])
+    y = layer_norm(x, norm2_w[layer], norm2_b[layer], BLOCK_EPS)
+    return x + linear(gelu(linear(y, fc1_t[layer], fc1_b[layer])), fc2_t[layer], fc2_b[layer])
 
 
 @numba.njit(cache=True, fastmath=True)
@@ -82,7 +40,7 @@ def _spatial_block(h: np.ndarray, n_windows: int, n_heads: int, block: tuple, la
     rows, d = h.shape
     n_tokens, head_dim = rows // n_windows, d // n_heads
     scale = head_dim**-0.5
-    qkv = _linear(_layer_norm(h, norm1_w[layer], norm1_b[layer], BLOCK_EPS), qkv_t[layer], qkv_b[layer])  # (B·T, 3D)
+    qkv = linear(layer_norm(h, norm1_w[layer], norm1_b[layer], BLOCK_EPS), qkv_t[layer], qkv_b[layer])  # (B·T, 3D)
     attended = np.zeros((rows, d), dtype=h.dtype)
     scores = np.empty(n_tokens)
     for b in range(n_windows):
@@ -105,7 +63,7 @@ def _spatial_block(h: np.ndarray, n_windows: int, n_heads: int, block: tuple, la
                     p = scores[j] / total
                     for c in range(head_dim):
                         attended[first + i, q0 + c] += p * qkv[first + j, v0 + c]
-    h = h + _linear(attended, proj_t[layer], proj_b[layer])
+    h = h + linear(attended, proj_t[layer], proj_b[layer])
     return _mlp(h, block, layer)
 
 
@@ -128,7 +86,7 @@ def _temporal_block(
     n_heads, n_cached, head_dim = keys.shape[1], keys.shape[2], keys.shape[3]
     span = bias.shape[1]
     scale = head_dim**-0.5
-    qkv = _linear(_layer_norm(h, norm1_w[layer], norm1_b[layer], BLOCK_EPS), qkv_t[layer], qkv_b[layer])  # (B·T, 3D)
+    qkv = linear(layer_norm(h, norm1_w[layer], norm1_b[layer], BLOCK_EPS), qkv_t[layer], qkv_b[layer])  # (B·T, 3D)
     attended = np.zeros((rows, d), dtype=h.dtype)
     scores = np.empty(n_cached + 1)
     for r in range(rows):
@@ -158,7 +116,7 @@ def _temporal_block(
                 for c in range(head_dim):
                     value = values[r, head, j, c] if j < n_cached else new_values[r, head, c]
                     attended[r, q0 + c] += p * value
-    h = h + _linear(attended, proj_t[layer], proj_b[layer])
+    h = h + linear(attended, proj_t[layer], proj_b[layer])
     return _mlp(h, block, layer)
 
 
@@ -166,9 +124,9 @@ def _temporal_block(
 def _decode(x: np.ndarray, decoder: tuple) -> np.ndarray:
     """``aepm.model._decoder`` of two hidden widths: (rows, in) -> (rows, out)."""
     n0w, n0b, w0, b0, n1w, n1b, w1, b1, n2w, n2b, w2, b2 = decoder
-    x = _gelu(_linear(_layer_norm(x, n0w, n0b, DECODER_EPS), w0, b0))
-    x = _gelu(_linear(_layer_norm(x, n1w, n1b, DECODER_EPS), w1, b1))
-    return _linear(_layer_norm(x, n2w, n2b, DECODER_EPS), w2, b2)
+    x = gelu(linear(layer_norm(x, n0w, n0b, DECODER_EPS), w0, b0))
+    x = gelu(linear(layer_norm(x, n1w, n1b, DECODER_EPS), w1, b1))
+    return linear(layer_norm(x, n2w, n2b, DECODER_EPS), w2, b2)
 
 
 @numba.njit(cache=True, fastmath=True)
@@ -194,7 +152,7 @@ def _next_frame(
             for c in range(channels):
                 masked = t == knee_index
                 x[b * n_tokens + t, c] = 0.0 if masked else (frames[b, t, c] - input_mean[t, c]) / input_std[t, c]
-    h = _linear(x, embed_t, embed_b)  # (B·T, D)
+    h = linear(x, embed_t, embed_b)  # (B·T, D)
     for r in range(rows):
         h[r] += spatial_pos[r % n_tokens]
     new_keys = np.empty((n_layers, rows, n_heads, head_dim), dtype=np.float32)
@@ -202,12 +160,12 @@ def _next_frame(
     spatial_norm_w, spatial_norm_b, temporal_norm_w, temporal_norm_b = encoder_norms
     for layer in range(n_layers):
         h = _spatial_block(h, n_windows, n_heads, spatial, layer)
-        h = _layer_norm(h, spatial_norm_w, spatial_norm_b, BLOCK_EPS)
+        h = layer_norm(h, spatial_norm_w, spatial_norm_b, BLOCK_EPS)
         if layer == 0 and temporal_pos.shape[0]:  # the window model's position of its last frame
             h = h + temporal_pos[n_cached]
         h = _temporal_block(h, keys[layer], values[layer], span_bias[layer], new_keys[layer], new_values[layer],
                             temporal, layer)  # fmt: skip
-        h = _layer_norm(h, temporal_norm_w, temporal_norm_b, BLOCK_EPS)
+        h = layer_norm(h, temporal_norm_w, temporal_norm_b, BLOCK_EPS)
     mean_decoder, logvar_decoder, sample_decoder = decoders
     mean = _decode(h, mean_decoder)  # (B·T, C)
     logvar = _decode(h, logvar_decoder)  # (B·T, 1)

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from aepm.serving import onnx_session
+from aepm.kernels import gelu, linear
 from imu_pose import quaternions
 from imu_pose.live_frame import unwrapped
 
@@ -109,15 +109,35 @@ class ThighRegressor(nn.Module):
         return mean, logvar
 
 
+@numba.njit(cache=True, fastmath=True)
+def _gaussian(windows: np.ndarray, stem: tuple, layers: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """``ThighRegressor`` on (B, W, 3) raw feature windows -> mean (B,) deg, variance (B,) deg²."""
+    feature_mean, feature_std, knee_mean_deg, knee_std_deg = stem
+    w1, b1, w2, b2, w3, b3 = layers  # the linear layers' weights transposed (in, out)
+    n_windows, n_frames, n_features = windows.shape
+    x = np.empty((n_windows, n_frames * n_features), dtype=np.float32)
+    for b in range(n_windows):
+        for f in range(n_frames):
+            for c in range(n_features):
+                x[b, f * n_features + c] = (windows[b, f, c] - feature_mean[c]) / feature_std[c]
+    out = linear(gelu(linear(gelu(linear(x, w1, b1)), w2, b2)), w3, b3)  # (B, 2), the knee's normalised units
+    mean = out[:, 0] * knee_std_deg + knee_mean_deg
+    var = np.exp(out[:, 1] + 2.0 * math.log(knee_std_deg))
+    return mean, var
+
+
 class ThighEstimator:
-    """The thigh estimator's serving path: the regressor in ONNX Runtime, one thread. Torch's eager
-    forward of so small a network is mostly operator overhead (about 0.2 ms a call against 0.03)."""
+    """The thigh estimator's serving path: the regressor compiled (``aepm.kernels``), one thread.
+    Torch's eager forward of so small a network is mostly operator overhead (about 0.2 ms a call),
+    and so, after the pause between two frames, is ONNX Runtime's (0.16-0.27 ms)."""
 
     def __init__(self, model: ThighRegressor) -> None:
         self.config = model.config
-        windows = torch.zeros(2, self.config.n_frames, self.config.n_features)
-        self._session = onnx_session(_Gaussian(model), (windows,), {"windows": "windows"},
-                                     {"mean": "windows", "var": "windows"})  # fmt: skip
+        linears = [m for m in model.net if isinstance(m, nn.Linear)]
+        self._layers = tuple(a for layer in linears for a in (_array(layer.weight.T), _array(layer.bias)))
+        self._stem = (_array(model.feature_mean), _array(model.feature_std),
+                      float(model.knee_mean_deg), float(model.knee_std_deg))  # fmt: skip
+        self.estimate_windows(np.zeros((1, self.config.n_frames, self.config.n_features)))  # compiled now
 
     def estimate_window(self, window: np.ndarray) -> tuple[float, float]:
         """One (W, 3) window of raw features -> knee flexion mean (deg) and variance (deg²)."""
@@ -125,19 +145,12 @@ class ThighEstimator:
 
     def estimate_windows(self, windows: np.ndarray) -> list[tuple[float, float]]:
         """(B, W, 3) windows (several devices') -> B (mean deg, variance deg²), in one pass."""
-        mean, var = self._session.run(None, {"windows": np.ascontiguousarray(windows, dtype=np.float32)})
+        mean, var = _gaussian(np.ascontiguousarray(windows, dtype=np.float32), self._stem, self._layers)
         return list(zip(mean.tolist(), var.tolist(), strict=True))
 
 
-class _Gaussian(nn.Module):
-    def __init__(self, model: ThighRegressor) -> None:
-        super().__init__()
-        self.model = model
-
-    def forward(self, windows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, W, 3) raw feature windows -> mean (B,) and variance (B,), deg and deg²."""
-        mean, logvar = self.model(windows)
-        return mean, torch.exp(logvar)
+def _array(tensor: torch.Tensor) -> np.ndarray:
+    return np.ascontiguousarray(tensor.detach().numpy(), dtype=np.float32)
 
 
 def feature_windows(features: np.ndarray, n_frames: int) -> np.ndarray:

@@ -36,7 +36,7 @@ def test_thigh_estimator_learns_the_knee_from_the_thigh(data_root, tmp_path):
 
 
 def test_the_serving_path_equals_the_regressor():
-    """ONNX Runtime, as the service runs the estimator, against torch's forward on random windows."""
+    """The compiled path, as the service runs the estimator, against torch's forward on random windows."""
     model = ThighRegressor(ThighConfig()).eval()
     torch.manual_seed(0)
     with torch.no_grad():
