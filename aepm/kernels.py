@@ -10,8 +10,12 @@ import math
 import numba
 import numpy as np
 
+# LLVM's fast-math flags, but those that assume no NaN or infinity: reassociation lets the loops'
+# sums vectorise; a NaN in must still come out as one, for the service to reject it.
+FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
-@numba.njit(cache=True, fastmath=True)
+
+@numba.njit(cache=True, fastmath=FASTMATH)
 def layer_norm(x: np.ndarray, weight: np.ndarray, bias: np.ndarray, eps: float) -> np.ndarray:
     """(rows, D) -> (rows, D), each row normalised."""
     out = np.empty_like(x)
@@ -30,7 +34,7 @@ def layer_norm(x: np.ndarray, weight: np.ndarray, bias: np.ndarray, eps: float) 
     return out
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def gelu(x: np.ndarray) -> np.ndarray:
     """torch's exact GELU, x·(1 + erf(x/√2))/2, elementwise on (rows, width). erf is Abramowitz and
     Stegun's 7.1.26 (error under 1.5e-7, float32's rounding): a third of ``math.erf``'s cost, and
@@ -48,7 +52,7 @@ def gelu(x: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def linear(x: np.ndarray, weight_t: np.ndarray, bias: np.ndarray) -> np.ndarray:
     """(rows, in) @ (in, out) + (out,): ``weight_t`` is nn.Linear's weight transposed."""
     return np.dot(x, weight_t) + bias

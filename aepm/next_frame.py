@@ -19,21 +19,21 @@ import numpy as np
 import torch
 from torch import nn
 
-from aepm.kernels import gelu, layer_norm, linear
+from aepm.kernels import FASTMATH, gelu, layer_norm, linear
 from aepm.model import AEPM
 
 BLOCK_EPS = 1e-6  # the transformer blocks' and the encoder's layer norms (aepm.model)
 DECODER_EPS = 1e-5  # the decoders' layer norms: nn.LayerNorm's default
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _mlp(x: np.ndarray, block: tuple, layer: int) -> np.ndarray:
     _, _, _, _, _, _, norm2_w, norm2_b, fc1_t, fc1_b, fc2_t, fc2_b = block
     y = layer_norm(x, norm2_w[layer], norm2_b[layer], BLOCK_EPS)
     return x + linear(gelu(linear(y, fc1_t[layer], fc1_b[layer])), fc2_t[layer], fc2_b[layer])
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _spatial_block(h: np.ndarray, n_windows: int, n_heads: int, block: tuple, layer: int) -> np.ndarray:
     """(B·T, D) -> (B·T, D): each window's tokens attend to each other (no mask)."""
     norm1_w, norm1_b, qkv_t, qkv_b, proj_t, proj_b = block[:6]
@@ -48,13 +48,12 @@ def _spatial_block(h: np.ndarray, n_windows: int, n_heads: int, block: tuple, la
         for head in range(n_heads):
             q0, k0, v0 = head * head_dim, d + head * head_dim, 2 * d + head * head_dim
             for i in range(n_tokens):
-                top = -np.inf
                 for j in range(n_tokens):
                     s = 0.0
                     for c in range(head_dim):
                         s += qkv[first + i, q0 + c] * qkv[first + j, k0 + c]
                     scores[j] = s * scale
-                    top = max(top, scores[j])
+                top = scores.max()
                 total = 0.0
                 for j in range(n_tokens):
                     scores[j] = math.exp(scores[j] - top)
@@ -67,7 +66,7 @@ def _spatial_block(h: np.ndarray, n_windows: int, n_heads: int, block: tuple, la
     return _mlp(h, block, layer)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _temporal_block(
     h: np.ndarray,
     keys: np.ndarray,
@@ -89,29 +88,25 @@ def _temporal_block(
     qkv = linear(layer_norm(h, norm1_w[layer], norm1_b[layer], BLOCK_EPS), qkv_t[layer], qkv_b[layer])  # (B·T, 3D)
     attended = np.zeros((rows, d), dtype=h.dtype)
     scores = np.empty(n_cached + 1)
+    first = max(0, n_cached + 1 - span) if span else 0  # a span model's keys beyond its span: unseen
     for r in range(rows):
         for head in range(n_heads):
             q0, k0, v0 = head * head_dim, d + head * head_dim, 2 * d + head * head_dim
             for c in range(head_dim):
                 new_keys[r, head, c] = qkv[r, k0 + c]
                 new_values[r, head, c] = qkv[r, v0 + c]
-            top = -np.inf
-            for j in range(n_cached + 1):  # the keys oldest first, this frame's last
-                offset = n_cached - j
-                if span and offset >= span:
-                    scores[j] = -np.inf  # beyond the span: never attended
-                    continue
+            for j in range(first, n_cached + 1):  # the keys oldest first, this frame's last
                 s = 0.0
                 for c in range(head_dim):
                     key = keys[r, head, j, c] if j < n_cached else new_keys[r, head, c]
                     s += qkv[r, q0 + c] * key
-                scores[j] = s * scale + (bias[head, offset] if span else 0.0)
-                top = max(top, scores[j])
+                scores[j] = s * scale + (bias[head, n_cached - j] if span else 0.0)  # bias by frame offset
+            top = scores[first:].max()
             total = 0.0
-            for j in range(n_cached + 1):
+            for j in range(first, n_cached + 1):
                 scores[j] = math.exp(scores[j] - top)
                 total += scores[j]
-            for j in range(n_cached + 1):
+            for j in range(first, n_cached + 1):
                 p = scores[j] / total
                 for c in range(head_dim):
                     value = values[r, head, j, c] if j < n_cached else new_values[r, head, c]
@@ -120,7 +115,7 @@ def _temporal_block(
     return _mlp(h, block, layer)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _decode(x: np.ndarray, decoder: tuple) -> np.ndarray:
     """``aepm.model._decoder`` of two hidden widths: (rows, in) -> (rows, out)."""
     n0w, n0b, w0, b0, n1w, n1b, w1, b1, n2w, n2b, w2, b2 = decoder
@@ -129,7 +124,7 @@ def _decode(x: np.ndarray, decoder: tuple) -> np.ndarray:
     return linear(layer_norm(x, n2w, n2b, DECODER_EPS), w2, b2)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _next_frame(
     frames: np.ndarray,
     keys: np.ndarray,

@@ -11,8 +11,9 @@ sequences of 32 frames, each frame from the 25th on the last frame of its own wi
 trains 64 x 8 windows of the last-frame protocol (windows/s counts those).
 Then one-window streaming inference latency on one thread: the paper's model run eagerly on the
 whole window against our serving path (last frame only, in ONNX Runtime), whole and as a stream
-splits it (the window's first frames between frames, then its last frame alone), and a span
-model's stream, whose every frame gives the next one its cache: nothing between frames.
+splits it (the window's first frames between frames, in ONNX Runtime, then its last frame alone,
+compiled: ``aepm.next_frame``), and a span model's stream, whose every frame gives the next one
+its cache: nothing between frames.
 
     python bench/aepm_speed.py [--steps 20]
 """

@@ -8,6 +8,7 @@
   publication of its estimate), median and p99, over the estimates after calibration; and end to
   end (the frame's last sample sent by this script, to its estimate received here);
 - whether every frame was published (none skipped, none dropped from the inbox);
+- how late this script sent its messages (p99 and the worst): a stall of its own shows there;
 
 and, given several device counts, the capacity: the largest count served with every frame and
 p99 latency at most 20 ms.
@@ -101,11 +102,13 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
     publishers = {key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                   for key in {m.key for m in messages}}  # fmt: skip
     started = time.monotonic()
-    for message in messages:
+    lag_s = np.zeros(len(messages))  # how late each message left this script: its own stalls
+    for k, message in enumerate(messages):
         delay = started + message.t_s - time.monotonic()
         if delay > 0:
             time.sleep(delay)
         publishers[message.key].put(message.payload)
+        lag_s[k] = time.monotonic() - started - message.t_s
     time.sleep(1.0)
     statuses = [json.loads(r.ok.payload.to_bytes()) for d in devices for r in session.get(f"kneestream/{d}/status")
                 if r.ok]  # fmt: skip
@@ -136,6 +139,7 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
         "estimates": len(estimates), "every_frame": complete and dropped == 0 and len(statuses) == n_devices,
         "latency_ms": (float(np.median(latency)), float(np.percentile(latency, 99))),
         "end_to_end_ms": (float(np.median(end_to_end)), float(np.percentile(end_to_end, 99))),
+        "send_lag_ms": (float(np.percentile(lag_s, 99) * 1e3), float(lag_s.max() * 1e3)),
     }  # fmt: skip
 
 
@@ -158,8 +162,9 @@ def main() -> None:
         f"{args.daemons} daemon(s), {args.samples_per_message} samples per message, "
         f"worker priority {args.worker_priority or 'normal'}"
     )
-    print("| devices | through | estimates | every frame | latency median / p99 (ms) | end to end median / p99 (ms) |")
-    print("|---:|---|---:|---|---|---|")
+    print("| devices | through | estimates | every frame | latency median / p99 (ms) | end to end median / p99 (ms) "
+          "| bench's send lag p99 / max (ms) |")  # fmt: skip
+    print("|---:|---|---:|---|---|---|---|")
     served = []  # device counts served peer to peer with every frame, p99 within CAPACITY_P99_MS
     for n_devices, router in runs:
         r = run(
@@ -170,7 +175,8 @@ def main() -> None:
             print(f"(the daemons' workers ran at priority {r['priority']}, not {args.worker_priority})")
         print(f"| {n_devices} | {through} | {r['estimates']} | {every} "
               f"| {r['latency_ms'][0]:.2f} / {r['latency_ms'][1]:.2f} "
-              f"| {r['end_to_end_ms'][0]:.2f} / {r['end_to_end_ms'][1]:.2f} |", flush=True)  # fmt: skip
+              f"| {r['end_to_end_ms'][0]:.2f} / {r['end_to_end_ms'][1]:.2f} "
+              f"| {r['send_lag_ms'][0]:.2f} / {r['send_lag_ms'][1]:.2f} |", flush=True)  # fmt: skip
         if not router and r["every_frame"] and r["latency_ms"][1] <= CAPACITY_P99_MS:
             served.append(n_devices)
     if len(counts) > 1:

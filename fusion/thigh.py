@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from aepm.kernels import gelu, linear
+from aepm.kernels import FASTMATH, gelu, linear
 from imu_pose import quaternions
 from imu_pose.live_frame import unwrapped
 
@@ -109,7 +109,7 @@ class ThighRegressor(nn.Module):
         return mean, logvar
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _gaussian(windows: np.ndarray, stem: tuple, layers: tuple) -> tuple[np.ndarray, np.ndarray]:
     """``ThighRegressor`` on (B, W, 3) raw feature windows -> mean (B,) deg, variance (B,) deg²."""
     feature_mean, feature_std, knee_mean_deg, knee_std_deg = stem

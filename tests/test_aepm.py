@@ -74,10 +74,11 @@ def test_a_prefix_then_its_last_frame_equal_the_whole_window(fused, span):
         AEPM(AEPMConfig(causal=False)).next_frame_estimates(windows[:, -1], cache)
 
 
-@pytest.mark.parametrize(("span", "n_heads"), [(0, 2), (7, 2), (7, 8)])
-def test_the_compiled_next_frame_step_equals_the_models(span, n_heads):
-    """``aepm.next_frame``, the service's step per frame, from raw tokens and the prefix's cache:
-    the samples of ``next_frame_estimates`` and the keys and values it appends, to 1e-5."""
+@pytest.mark.parametrize(("span", "n_heads", "kept"), [(0, 2, 24), (7, 2, 6), (7, 8, 6), (7, 2, 24)])
+def test_the_compiled_next_frame_step_equals_the_models(span, n_heads, kept):
+    """``aepm.next_frame``, the service's step per frame, from raw tokens and the prefix's cache
+    (of ``kept`` frames: a span model's may reach past its span): the samples of
+    ``next_frame_estimates`` and the keys and values it appends, to 1e-5."""
     torch.manual_seed(6)
     model = AEPM(AEPMConfig(causal=True, n_heads=n_heads, temporal_span=span)).eval()
     with torch.no_grad():
@@ -87,7 +88,7 @@ def test_the_compiled_next_frame_step_equals_the_models(span, n_heads):
         model.input_std.uniform_(0.5, 2.0)
         raw = torch.randn(3, 25, 16, 3)
         x = model.normalise(raw)
-        cache = [c[:, :, -(span - 1 if span else 24) :] for c in model.encode_prefix(x[:, :-1])]
+        cache = [c[:, :, -kept:] for c in model.encode_prefix(x[:, :-1])]
         extended = model.encode_next_frame(x[:, -1], cache)[1]
         expected = model.denormalise(model.next_frame_estimates(x[:, -1], cache))[:, :, 0, 2]  # (B, N, C)
     keys, values = (np.stack([c.numpy() for c in cache[first::2]]) for first in (0, 1))  # (L, B·T, H, n, D/H)
