@@ -112,7 +112,9 @@ def train_thigh(settings: ThighTrainSettings) -> dict:
             if rmse < best["rmse_deg"]:
                 best = {"rmse_deg": rmse, "step": step + 1}
                 torch.save({"config": config.as_dict(), "model": model.state_dict()}, run_dir / "thigh.pt")
-    summary = {"settings": asdict(settings), "best_validation": best, "wall_s": time.perf_counter() - started}
+    # where the data lay on this machine is no setting of the run (and no path to keep in a card)
+    recorded = {k: v for k, v in asdict(settings).items() if k != "data_root"}
+    summary = {"settings": recorded, "best_validation": best, "wall_s": time.perf_counter() - started}
     (run_dir / "thigh.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 

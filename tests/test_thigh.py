@@ -33,6 +33,7 @@ def test_thigh_estimator_learns_the_knee_from_the_thigh(data_root, tmp_path):
     rmse, constant = (float(np.sqrt(np.mean(np.concatenate(a) ** 2))) for a in (errors, spreads))
     assert abs(rmse - summary["best_validation"]["rmse_deg"]) < 0.01
     assert rmse < 0.7 * constant, (rmse, constant)
+    assert str(data_root) not in (tmp_path / "thigh.json").read_text()  # no machine's path in the run's card
 
 
 def test_the_serving_path_equals_the_regressor():
