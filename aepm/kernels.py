@@ -9,6 +9,7 @@ import math
 
 import numba
 import numpy as np
+import torch
 
 # LLVM's fast-math flags, but those that assume no NaN or infinity: reassociation lets the loops'
 # sums vectorise; a NaN in must still come out as one, for the service to reject it.
@@ -56,3 +57,8 @@ def gelu(x: np.ndarray) -> np.ndarray:
 def linear(x: np.ndarray, weight_t: np.ndarray, bias: np.ndarray) -> np.ndarray:
     """(rows, in) @ (in, out) + (out,): ``weight_t`` is nn.Linear's weight transposed."""
     return np.dot(x, weight_t) + bias
+
+
+def float32_array(tensor: torch.Tensor) -> np.ndarray:
+    """A model's tensor as the kernels read it: a C-contiguous float32 copy, detached."""
+    return np.ascontiguousarray(tensor.detach().numpy(), dtype=np.float32)

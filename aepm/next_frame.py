@@ -16,10 +16,10 @@ import math
 
 import numba
 import numpy as np
-import torch
 from torch import nn
 
 from aepm.kernels import FASTMATH, gelu, layer_norm, linear
+from aepm.kernels import float32_array as _array
 from aepm.model import AEPM
 
 BLOCK_EPS = 1e-6  # the transformer blocks' and the encoder's layer norms (aepm.model)
@@ -185,10 +185,6 @@ def _next_frame(
                 sample = mean[knee, c] + sigma * raw[knee, i * channels + c] / spread
                 out[b, i, c] = sample * input_std[knee_index, c] + input_mean[knee_index, c]
     return out, new_keys, new_values
-
-
-def _array(tensor: torch.Tensor) -> np.ndarray:
-    return np.ascontiguousarray(tensor.detach().numpy(), dtype=np.float32)
 
 
 # A block's tensors in the order the kernels unpack them.

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from aepm.kernels import FASTMATH, gelu, linear
+from aepm.kernels import FASTMATH, float32_array, gelu, linear
 from imu_pose import quaternions
 from imu_pose.live_frame import unwrapped
 
@@ -134,8 +134,8 @@ class ThighEstimator:
     def __init__(self, model: ThighRegressor) -> None:
         self.config = model.config
         linears = [m for m in model.net if isinstance(m, nn.Linear)]
-        self._layers = tuple(a for layer in linears for a in (_array(layer.weight.T), _array(layer.bias)))
-        self._stem = (_array(model.feature_mean), _array(model.feature_std),
+        self._layers = tuple(a for layer in linears for a in (float32_array(layer.weight.T), float32_array(layer.bias)))
+        self._stem = (float32_array(model.feature_mean), float32_array(model.feature_std),
                       float(model.knee_mean_deg), float(model.knee_std_deg))  # fmt: skip
         self.estimate_windows(np.zeros((1, self.config.n_frames, self.config.n_features)))  # compiled now
 
@@ -147,10 +147,6 @@ class ThighEstimator:
         """(B, W, 3) windows (several devices') -> B (mean deg, variance deg²), in one pass."""
         mean, var = _gaussian(np.ascontiguousarray(windows, dtype=np.float32), self._stem, self._layers)
         return list(zip(mean.tolist(), var.tolist(), strict=True))
-
-
-def _array(tensor: torch.Tensor) -> np.ndarray:
-    return np.ascontiguousarray(tensor.detach().numpy(), dtype=np.float32)
 
 
 def feature_windows(features: np.ndarray, n_frames: int) -> np.ndarray:
