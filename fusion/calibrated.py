@@ -3,7 +3,9 @@
 Per model frame, AEPM's and the thigh estimator's raw estimates (either may be missing) have their
 variances recalibrated, update the Kalman filter, and the filter's estimate at the frame has its
 variance recalibrated in turn (see ``fusion.variance`` for why each step needs it). Every model
-reads the sources' disagreement over the last second too. The live
+reads the sources' disagreement over the last second too. The thigh estimate updates the filter
+while the thigh moves as in gait, or when AEPM has no estimate; otherwise it is held back
+(``fusion.gait`` says why), counted as fresh but not fused. The live
 pipeline and offline evaluation both call :meth:`CalibratedFusion.step`, frame by frame, so they
 publish the same numbers.
 """
@@ -54,13 +56,19 @@ class CalibratedFusion:
             return None
         return SourceEstimate(raw.mean_deg, float(self.calibrations.of(source).apply(raw.var_deg2, disagreement_deg2)))
 
-    def step(self, t_s: float, aepm: SourceEstimate | None, thigh: SourceEstimate | None) -> FusionStep:
-        """Raw estimates for the frame at ``t_s`` (None where a source has none) -> the fused estimate."""
+    def step(
+        self, t_s: float, aepm: SourceEstimate | None, thigh: SourceEstimate | None, thigh_in_gait: bool = True
+    ) -> FusionStep:
+        """Raw estimates for the frame at ``t_s`` (None where a source has none) -> the fused estimate.
+        ``thigh_in_gait``: whether the thigh moves as in gait (``fusion.gait.ThighGaitDetector``)."""
         disagreement = self._disagreement_deg2(t_s, aepm, thigh)
         aepm, thigh = self._calibrated("aepm", aepm, disagreement), self._calibrated("thigh", thigh, disagreement)
-        for source, estimate in (("aepm", aepm), ("thigh", thigh)):
-            if estimate is not None:
-                self.filter.update(source, t_s, estimate.mean_deg, estimate.var_deg2)
+        if aepm is not None:
+            self.filter.update("aepm", t_s, aepm.mean_deg, aepm.var_deg2)
+        if thigh is not None and (thigh_in_gait or aepm is None):
+            self.filter.update("thigh", t_s, thigh.mean_deg, thigh.var_deg2)
+        elif thigh is not None:
+            self.filter.hold_back("thigh", t_s, thigh.mean_deg, thigh.var_deg2)
         fused = self.filter.estimate(t_s)
         model = self.calibrations.fused
         var = min(float(model.apply(fused.var_deg2, disagreement)), self.filter.settings.max_var_deg2)

@@ -60,9 +60,12 @@ class AngleRateFilter:
 
 @dataclass(frozen=True)
 class FusionSettings:
-    # Knee accelerations reach a few thousand deg/s² in gait; the spectral density sets how fast
-    # the prediction's variance grows without measurements.
-    acceleration_psd_deg2_s3: float = 4.0e5
+    # How fast the prediction's variance grows without measurements. The sources' errors last many
+    # frames (a misjudged posture stays misjudged), so smoothing them buys little and lags behind
+    # the knee: AEPM alone through the filter on the calibration recordings gives 9.64 deg against
+    # its own 9.61 here, 9.80 at 4e5 (gait's few thousand deg/s²; walking 8.88 against 7.93). Much
+    # looser, the rate follows each estimate's jitter and predictions between frames jump.
+    acceleration_psd_deg2_s3: float = 1.0e7
     nis_gate: float = 11.0  # chi-square, 1 dof: p = 0.001
     # A source whose latest accepted estimate is older than this is missing. Both sources estimate
     # every model frame (50 Hz), so one and a half frames: a frame without a source's estimate (its
@@ -91,6 +94,7 @@ class FusionCounters:
     accepted: dict[str, int] = field(default_factory=dict)
     gated: dict[str, int] = field(default_factory=dict)
     invalid: dict[str, int] = field(default_factory=dict)
+    held_back: dict[str, int] = field(default_factory=dict)
     nis_sum: float = 0.0
     nis_count: int = 0
 
@@ -106,6 +110,7 @@ class KneeFusion:
         self._kf = AngleRateFilter(0.0, self.settings.initial_var_deg2, RATE_VAR_DEG2_S2)
         self._t_s: float | None = None
         self._last_accepted: dict[str, float] = {}
+        self._last_held_back: dict[str, float] = {}
 
     def _reset(self, angle_deg: float) -> None:
         self._kf.reset(angle_deg, self.settings.initial_var_deg2, RATE_VAR_DEG2_S2)
@@ -124,12 +129,16 @@ class KneeFusion:
         self._kf.predict(dt, self.settings.acceleration_psd_deg2_s3)
         self._t_s = t_s
 
-    def update(self, source: str, t_s: float, mean_deg: float, var_deg2: float) -> bool:
-        """One source's estimate; False (and counted) when invalid or gated out."""
+    def _valid(self, source: str, t_s: float, mean_deg: float, var_deg2: float) -> bool:
         low, high = self.settings.plausible_deg
         valid = np.isfinite(t_s) and low <= mean_deg <= high and 0.0 < var_deg2 <= self.settings.max_var_deg2
         if not valid:
             self.counters.invalid[source] = self.counters.invalid.get(source, 0) + 1
+        return bool(valid)
+
+    def update(self, source: str, t_s: float, mean_deg: float, var_deg2: float) -> bool:
+        """One source's estimate; False (and counted) when invalid or gated out."""
+        if not self._valid(source, t_s, mean_deg, var_deg2):
             return False
         first = self._t_s is None
         self._predict_to(t_s)
@@ -149,6 +158,15 @@ class KneeFusion:
         self._last_accepted[source] = t_s
         return True
 
+    def hold_back(self, source: str, t_s: float, mean_deg: float, var_deg2: float) -> bool:
+        """A valid estimate the filter does not take (``fusion.calibrated`` says when): the source
+        counts as fresh for the status, the state is left alone. False (and counted) when invalid."""
+        if not self._valid(source, t_s, mean_deg, var_deg2):
+            return False
+        self.counters.held_back[source] = self.counters.held_back.get(source, 0) + 1
+        self._last_held_back[source] = t_s
+        return True
+
     def _no_source_fresh(self, t_s: float) -> bool:
         return not any(t_s - t <= self.settings.source_timeout_s for t in self._last_accepted.values())
 
@@ -156,7 +174,11 @@ class KneeFusion:
         """The state predicted to ``t_s`` (at or after the last update), with its status."""
         self._predict_to(t_s)
         timeout = self.settings.source_timeout_s
-        fresh = tuple(s for s in self.settings.sources if t_s - self._last_accepted.get(s, -np.inf) <= timeout)
+
+        def last_s(source: str) -> float:
+            return max(self._last_accepted.get(source, -np.inf), self._last_held_back.get(source, -np.inf))
+
+        fresh = tuple(s for s in self.settings.sources if t_s - last_s(s) <= timeout)
         status = "ok" if len(fresh) == len(self.settings.sources) else ("degraded" if fresh else "no_input")
         var = min(self._kf.p00, self.settings.max_var_deg2)
         return FusedEstimate(t_s, self._kf.angle_deg, var, status, fresh)

@@ -13,6 +13,7 @@ import torch
 from aepm.evaluate import TrackEstimate
 from aepm.windows import MODEL_RATE_HZ, TokenTrack
 from fusion.calibrated import CalibratedFusion, SourceEstimate
+from fusion.gait import GaitSettings, ThighGaitDetector
 from fusion.kalman import FusionCounters, FusionSettings
 from fusion.thigh import ThighRegressor, feature_windows, thigh_features
 from fusion.variance import SourceCalibrations
@@ -22,6 +23,7 @@ from fusion.variance import SourceCalibrations
 class KneeSeries:
     mean_deg: np.ndarray  # (F',)
     var_deg2: np.ndarray  # (F',)
+    in_gait: np.ndarray | None = None  # (F',) bool, the thigh estimator's: whether the thigh moves as in gait
 
 
 @dataclass(frozen=True)
@@ -47,7 +49,9 @@ def thigh_series(model: ThighRegressor, track: TokenTrack, n_frames: int) -> Kne
     features = thigh_features(track.thigh_quats, MODEL_RATE_HZ)[1:]  # (F, 3)
     windows = feature_windows(features, model.config.n_frames)[n_frames - model.config.n_frames :]
     mean, logvar = model(torch.from_numpy(np.ascontiguousarray(windows)))
-    return KneeSeries(mean.numpy().astype(float), np.exp(logvar.numpy().astype(float)))
+    detector = ThighGaitDetector(GaitSettings(), MODEL_RATE_HZ)
+    in_gait = np.array([detector.update(a) for a in np.degrees(features[:, 0].astype(float))])[n_frames - 1 :]
+    return KneeSeries(mean.numpy().astype(float), np.exp(logvar.numpy().astype(float)), in_gait)
 
 
 def fuse_series(
@@ -68,7 +72,7 @@ def fuse_series(
         t_s = k / MODEL_RATE_HZ
         a = SourceEstimate(aepm.mean_deg[k], aepm.var_deg2[k]) if aepm is not None and present[k, 0] else None
         h = SourceEstimate(thigh.mean_deg[k], thigh.var_deg2[k]) if thigh is not None and present[k, 1] else None
-        step = fusion.step(t_s, a, h)
+        step = fusion.step(t_s, a, h, thigh is None or thigh.in_gait is None or bool(thigh.in_gait[k]))
         for row, estimate in enumerate((step.aepm, step.thigh)):
             out[row, :, k] = (estimate.mean_deg, estimate.var_deg2) if estimate else (np.nan, np.nan)
         out[2, :, k] = step.fused.angle_deg, step.fused.var_deg2

@@ -1,6 +1,6 @@
 """Ship a trained run as ``aepm/weights/<preset>.pt`` with its card ``<preset>.json``.
 
-    python scripts/ship_weights.py RUN_DIR PRESET REPORT.json [NAME]
+    python scripts/ship_weights.py RUN_DIR PRESET REPORT.json [NAME] [--imu IMU.json] [--cmu ANGLES.json IMU.json]
 
 NAME (default: the preset) ships another model of the preset beside it, as ``NAME.pt``: the
 streaming ``full-stream`` (a span model) beside the window model ``full``.
@@ -8,9 +8,12 @@ streaming ``full-stream`` (a span model) beside the window model ``full``.
 REPORT.json must be ``kneestream evaluate`` of RUN_DIR/best.pt on Human3.6M S5; the weights file is
 that file's copy (the model config and state dict only: tensors, loadable with
 ``weights_only=True``). The card records how the run was made (its settings, i.e. the command's
-flags, data, seed), how long it trained, and the evaluation figures of REPORT.json.
+flags, data, seed), how long it trained, and the evaluation figures of REPORT.json; with ``--imu``,
+those of S5 through the IMU front end (``--input imu --noise mems --seed 0``), with ``--cmu``, of
+CMU subjects 3 and 6 (``cmu_bvh/03_01``, ``03_02``, ``06_01``) from angles and through the front end.
 """
 
+import argparse
 import json
 import shutil
 import sys
@@ -22,11 +25,15 @@ from aepm.weights import WEIGHTS_DIR, sha256
 
 
 def main() -> int:
-    if len(sys.argv) not in (4, 5):
-        print(__doc__, file=sys.stderr)
-        return 2
-    run_dir, preset, report_path = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3])
-    name = sys.argv[4] if len(sys.argv) == 5 else preset
+    parser = argparse.ArgumentParser(usage=__doc__)
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("preset")
+    parser.add_argument("report", type=Path)
+    parser.add_argument("name", nargs="?")
+    parser.add_argument("--imu", type=Path)
+    parser.add_argument("--cmu", type=Path, nargs=2)
+    args = parser.parse_args()
+    run_dir, preset, report_path, name = args.run_dir, args.preset, args.report, args.name or args.preset
     best = torch.load(run_dir / "best.pt", weights_only=True)
     checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     report = json.loads(report_path.read_text())
@@ -39,6 +46,10 @@ def main() -> int:
         return 2
     if report["weights"]["sha256"] != sha256(run_dir / "best.pt"):
         print("the report was made with other weights: evaluate the run's best.pt first", file=sys.stderr)
+        return 2
+    extra = [json.loads(p.read_text()) for p in ([args.imu] if args.imu else []) + list(args.cmu or [])]
+    if any(r["weights"]["sha256"] != report["weights"]["sha256"] or r["sensors"] != preset for r in extra):
+        print("the --imu and --cmu reports must be evaluations of the same weights and preset", file=sys.stderr)
         return 2
     WEIGHTS_DIR.mkdir(exist_ok=True)
     weights_path = WEIGHTS_DIR / f"{name}.pt"
@@ -69,6 +80,22 @@ def main() -> int:
         "sha256": sha256(weights_path),
         "size_bytes": weights_path.stat().st_size,
     }
+    weights_flag = "" if name == preset else f"--weights aepm/weights/{name}.pt "
+    if args.imu:
+        imu = extra.pop(0)
+        card["imu_evaluation"] = {
+            "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {preset} {weights_flag}"
+            "--input imu --noise mems --seed 0 --report REPORT.json",
+            "overall": imu["overall"],
+            "categories": imu["categories"],
+        }
+    if args.cmu:
+        card["cmu_evaluation"] = {
+            "command": "kneestream evaluate ../shared/data/cmu_bvh/03_01.bvh.gz 03_02.bvh.gz 06_01.bvh.gz --format bvh "
+            f"--sensors {preset} {weights_flag}[--input imu --noise mems --seed 0] --report REPORT.json",
+            "angles": {Path(k).name: v for k, v in extra[0]["files"].items()},
+            "imu": {Path(k).name: v for k, v in extra[1]["files"].items()},
+        }
     weights_path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
     print(f"{weights_path} ({card['size_bytes']} bytes) and its card")
     return 0

@@ -38,6 +38,7 @@ from aepm.serving import Prefix, WindowEstimator
 from aepm.windows import MODEL_RATE_HZ, flexion_from_knee_token
 from fusion.calibrated import CalibratedFusion
 from fusion.calibrated import SourceEstimate as RawEstimate
+from fusion.gait import GaitSettings, ThighGaitDetector
 from fusion.kalman import FusionSettings
 from fusion.thigh import ThighEstimator, frame_thigh_features
 from fusion.variance import SourceCalibrations
@@ -71,6 +72,7 @@ class PendingFrame:
     received_s: float  # arrival (perf_counter) of the message that completed the frame
     prefix: Prefix | None = None  # AEPM's work on the window's first frames, done before it came
     index: int = -1  # on the model-rate grid; -1 for a prediction between model frames
+    thigh_in_gait: bool = False  # whether the thigh moves as in gait (fusion.gait)
 
 
 class DevicePipeline:
@@ -106,6 +108,7 @@ class DevicePipeline:
         self.fusion = CalibratedFusion(FusionSettings(sources=sources), calibrations)
         self.window: deque[np.ndarray] = deque(maxlen=model.config.n_frames)
         self.thigh_window: deque[np.ndarray] = deque(maxlen=thigh.config.n_frames if thigh else 1)
+        self.thigh_gait = ThighGaitDetector(GaitSettings(), MODEL_RATE_HZ)
         self.next_frame = 0  # index on the model-rate grid
         self._window_end = -1  # the index of the window's newest frame
         self._prefix: tuple[int, Prefix] | None = None  # for the frame of that index
@@ -194,16 +197,19 @@ class DevicePipeline:
                 prefix = self._prefix[1]
                 self.frames_from_prefix += 1
             self._prefix = None
-        thigh_window = None
+        thigh_window, thigh_in_gait = None, False
         if self.thigh is not None:
             if present["r_thigh"]:
                 thigh_quats = orientations.quats[:, orientations.segments.index("r_thigh")]  # (2, 4)
-                self.thigh_window.append(frame_thigh_features(thigh_quats, MODEL_RATE_HZ))
+                features = frame_thigh_features(thigh_quats, MODEL_RATE_HZ)  # (3,) [θ rad, θ rate, ψ]
+                self.thigh_window.append(features)
+                thigh_in_gait = self.thigh_gait.update(math.degrees(float(features[0])))
             else:
                 self.thigh_window.clear()
+                self.thigh_gait.reset()
             if len(self.thigh_window) == self.thigh_window.maxlen:
                 thigh_window = np.stack(self.thigh_window)
-        return PendingFrame(t_s, window, thigh_window, received_s, prefix, index)
+        return PendingFrame(t_s, window, thigh_window, received_s, prefix, index, thigh_in_gait)
 
     def prefix_wanted(self) -> np.ndarray | None:
         """(F-1, T, C) the first frames of the next frame's window, when they are known and their
@@ -240,7 +246,7 @@ class DevicePipeline:
         if aepm is None and thigh is None and not self.publishing:
             return None
         self.publishing = True
-        step = self.fusion.step(frame.t_s, aepm, thigh)
+        step = self.fusion.step(frame.t_s, aepm, thigh, frame.thigh_in_gait)
         fused = step.fused
         return KneeEstimate(
             t=frame.t_s, angle_deg=fused.angle_deg, var_deg2=fused.var_deg2, aepm=_message(step.aepm),
