@@ -55,14 +55,19 @@ def main() -> int:
     weights_path = WEIGHTS_DIR / f"{name}.pt"
     shutil.copyfile(run_dir / "best.pt", weights_path)
     flags = {k: v for k, v in settings.items() if k not in ("data_root", "threads", "max_minutes")}
+    weights_flag = "" if name == preset else f"--weights aepm/weights/{name}.pt "
+    held_out = settings.get("hold_out_calibration", False)
     metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     card = {
         "preset": preset,
         "name": name,
-        "command": f"kneestream train --sensors {preset} --seed {settings['seed']} (settings below; "
-        "resumed across sessions with the same command)",
+        "command": f"kneestream train --sensors {preset} --seed {settings['seed']}"
+        + (" --hold-out-calibration" if held_out else "")
+        + " (settings below; resumed across sessions with the same command)",
         "settings": flags,
-        "data": "../shared/data, splits in aepm/splits.toml (train split; validation for early stopping)",
+        "data": "../shared/data, splits in aepm/splits.toml (train split"
+        + (" without the calibration subjects" if held_out else "")
+        + "; validation for early stopping)",
         "seed": settings["seed"],
         "epochs_trained": checkpoint["state"]["epoch"],
         "best_epoch": checkpoint["state"]["best_epoch"],
@@ -72,7 +77,7 @@ def main() -> int:
         "final_training_windows_per_s": metrics[-1]["windows_per_s"],
         "evaluation": {
             "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {preset} "
-            + ("" if name == preset else f"--weights aepm/weights/{name}.pt ")
+            + weights_flag
             + "--report REPORT.json",
             "overall": report["overall"],
             "categories": report["categories"],
@@ -80,7 +85,6 @@ def main() -> int:
         "sha256": sha256(weights_path),
         "size_bytes": weights_path.stat().st_size,
     }
-    weights_flag = "" if name == preset else f"--weights aepm/weights/{name}.pt "
     if args.imu:
         imu = extra.pop(0)
         card["imu_evaluation"] = {
