@@ -104,7 +104,13 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
     while time.monotonic() < deadline and sum(v for k, v in daemon.all_counters().items()
                                               if not k.startswith("published")) < sent:  # fmt: skip
         time.sleep(0.2)
-    time.sleep(0.5)
+    # Every message is counted on arrival; its frame's estimate follows once the model has run,
+    # later on a loaded machine: wait until estimates have stopped coming for a second.
+    settled_at, seen = time.monotonic(), len(estimates)
+    while time.monotonic() < deadline and time.monotonic() - settled_at < 1.0:
+        time.sleep(0.1)
+        if len(estimates) != seen:
+            settled_at, seen = time.monotonic(), len(estimates)
     status = daemon.status("burst")
     subscriber.undeclare()
     session.close()
