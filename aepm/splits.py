@@ -4,7 +4,9 @@ A file is in exactly one of train, validation and test: test wins over validatio
 over train, and the exclusions (leaks of test subjects, copies of test files) remove a file from
 train, validation and calibration alike. The ``calibration`` split is subjects held out of
 training when asked (``hold_out``), for recalibrating variances on people the model never saw; it
-may overlap validation, never test.
+may overlap validation, never test. The ``fold`` split is further subjects that only fold models
+hold out (``hold_out_fold``), whose errors on them widen that recalibration to more than one new
+person.
 """
 
 import hashlib
@@ -15,7 +17,7 @@ from pathlib import Path
 
 from imu_pose.datasets import DATASETS, DatasetFile, discover
 
-SPLITS = ("train", "validation", "test", "calibration")
+SPLITS = ("train", "validation", "test", "calibration", "fold")
 
 
 def _rules() -> dict:
@@ -23,10 +25,16 @@ def _rules() -> dict:
 
 
 def split_files(
-    root: str | Path, split: str, datasets: tuple[str, ...] = DATASETS, *, hold_out: bool = False
+    root: str | Path,
+    split: str,
+    datasets: tuple[str, ...] = DATASETS,
+    *,
+    hold_out: bool = False,
+    hold_out_fold: bool = False,
 ) -> list[DatasetFile]:
     """The files of ``split`` in ``datasets`` under the data root (missing folders give none);
-    ``hold_out``: the calibration split's files leave train."""
+    ``hold_out``: the calibration split's files leave train; ``hold_out_fold`` (a fold model): the
+    calibration and the fold split's files both leave train."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
     rules = _rules()
@@ -36,13 +44,16 @@ def split_files(
         folder = Path(root) / dataset
         for file in discover(root, dataset):
             relative = file.path.relative_to(folder).as_posix()
-            held_out = any(fnmatch(relative, pattern) for pattern in rule.get("calibration", []))
-            if split == "calibration":
+            in_split = {key: any(fnmatch(relative, p) for p in rule.get(key, [])) for key in ("calibration", "fold")}
+            if split in in_split:
                 excluded = any(fnmatch(relative, pattern) for pattern in rule.get("exclude", []))
-                if held_out and not excluded and _split_of(relative, rule) != "test":
+                if in_split[split] and not excluded and _split_of(relative, rule) != "test":
                     chosen.append(file)
-            elif _split_of(relative, rule) == split and not (hold_out and held_out and split == "train"):
-                chosen.append(file)
+            elif _split_of(relative, rule) == split:
+                calibration_out = (hold_out or hold_out_fold) and in_split["calibration"]
+                left_out = calibration_out or (hold_out_fold and in_split["fold"])
+                if not (left_out and split == "train"):
+                    chosen.append(file)
     return chosen
 
 

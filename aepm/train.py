@@ -66,6 +66,7 @@ class TrainSettings:
     perturb_inputs: bool = False  # IMU-like errors on the inputs (aepm/perturbation.py); the targets stay clean
     mirror_probability: float = 0.0  # share of windows mirrored left for right (aepm/mirror.py)
     hold_out_calibration: bool = False  # leave the calibration split's subjects out of training
+    hold_out_fold: bool = False  # a fold model: the calibration and the fold split's subjects out
     # Validation RMSE swings by 2-3 deg from epoch to epoch at lr 1e-3: an exponential moving average
     # of the weights (decay per step; 0: none) is what is validated, kept and shipped.
     ema_decay: float = 0.0
@@ -88,7 +89,10 @@ class TrainSettings:
 
 def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
     datasets = settings.datasets or PRESET_DATASETS.get(settings.preset, ALL_DATASETS)
-    files = split_files(settings.data_root, split, tuple(datasets), hold_out=settings.hold_out_calibration)
+    files = split_files(
+        settings.data_root, split, tuple(datasets),
+        hold_out=settings.hold_out_calibration, hold_out_fold=settings.hold_out_fold,
+    )  # fmt: skip
     if not files:
         raise ValueError(f"no {split} files for {settings.preset} under {settings.data_root}")
     return [track_from_file(f, settings.preset) for f in files]

@@ -2,6 +2,11 @@
 
 Held out: the validation split, or the calibration split (subjects a model trained with
 ``--hold-out-calibration`` never saw, so that the fit sees the errors a new wearer would get).
+One unseen subject shows what one new wearer gets, not how far the next may differ from him: with
+fold models (trained with ``--hold-out-fold``, the calibration and the fold subjects both out),
+the fold split's recordings through them join the fit, so that it sees two new people per dataset
+(cross-fitting, as in cross-conformal prediction: models of the same recipe, each scored only on
+people it never saw, stand in for the shipped one).
 Every recording goes through AEPM and the thigh estimator twice, from mocap joint angles and
 through the IMU front end, so that one calibration holds for both inputs. The sources are fitted
 first; the fused output is fitted on the filter run with the calibrated sources. Every recording
@@ -31,6 +36,7 @@ class HeldOutSeries:
 
     source: str
     input: str
+    split: str  # which held-out split the recording is of (calibration, fold, validation)
     truth_deg: np.ndarray  # (F',)
     aepm: KneeSeries
     thigh: KneeSeries
@@ -57,7 +63,7 @@ def collect_held_out(
                 continue
             estimate = estimate_track(model, track, preset)
             collected.append(HeldOutSeries(
-                str(file.path), input, estimate.truth_deg, aepm_series(estimate),
+                str(file.path), input, split, estimate.truth_deg, aepm_series(estimate),
                 thigh_series(thigh, track, model.config.n_frames),
             ))  # fmt: skip
     return collected
@@ -96,7 +102,26 @@ def fit_from_series(
     figures["fused"] = _figures(errors, var, fitted["fused"].apply(var, disagreement), weights)
     figures["mean_nis"] = float(np.mean([f.counters.mean_nis for f in fused]))
     figures["n_recordings"] = len({s.source for s in series})
+    figures["by_split"] = _figures_by_split(series, SourceCalibrations(**fitted), settings)
     return SourceCalibrations(**fitted), figures
+
+
+def _figures_by_split(series: list[HeldOutSeries], calibrations: SourceCalibrations, settings: FusionSettings) -> dict:
+    """Per held-out split, each calibrated source's RMSE and figures: how alike the new people are."""
+    by_split: dict[str, dict] = {}
+    for split in sorted({s.split for s in series}):
+        chosen = [s for s in series if s.split == split]
+        weights = _recording_weights(chosen)
+        truth = np.concatenate([s.truth_deg for s in chosen])
+        output = [fuse_series(s.aepm, s.thigh, settings, calibrations) for s in chosen]
+        row: dict = {"n_recordings": len({s.source for s in chosen})}
+        for source in ("aepm", "thigh", "fused"):
+            errors = np.concatenate([getattr(o, source).mean_deg for o in output]) - truth
+            var = np.concatenate([getattr(o, source).var_deg2 for o in output])
+            rmse = float(np.sqrt(np.sum(weights * errors**2) / np.sum(weights)))
+            row[source] = {"rmse_deg": rmse, **calibration_figures(errors, var, weights)}
+        by_split[split] = row
+    return by_split
 
 
 def _figures(errors: np.ndarray, raw_var: np.ndarray, calibrated_var: np.ndarray, weights: np.ndarray) -> dict:

@@ -52,6 +52,7 @@ class ThighTrainSettings:
     angle_offset_deg: float = 2.0
     datasets: tuple[str, ...] = ALL_DATASETS
     hold_out_calibration: bool = False  # leave the calibration split's subjects out of training
+    hold_out_fold: bool = False  # a fold model: the calibration and the fold split's subjects out
 
 
 def _windows(tracks: list[ThighTrack], n_frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -75,7 +76,10 @@ def train_thigh(settings: ThighTrainSettings) -> dict:
     rng = np.random.default_rng(settings.seed)
     config = ThighConfig()
     started = time.perf_counter()
-    train_files = split_files(settings.data_root, "train", settings.datasets, hold_out=settings.hold_out_calibration)
+    train_files = split_files(
+        settings.data_root, "train", settings.datasets,
+        hold_out=settings.hold_out_calibration, hold_out_fold=settings.hold_out_fold,
+    )  # fmt: skip
     train = [thigh_track(f) for f in train_files]
     validation = [thigh_track(f) for f in split_files(settings.data_root, "validation", settings.datasets)]
     windows, knees = _windows(train, config.n_frames)

@@ -71,7 +71,8 @@ def _train(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, lr=args.lr, max_epochs=args.epochs, windows_per_epoch=args.windows_per_epoch,
         stage_two_epoch=args.stage_two_epoch, patience=args.patience, threads=args.threads,
         max_minutes=args.max_minutes, perturb_inputs=args.sensors != "paper" if args.perturb is None else args.perturb,
-        mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration, ema_decay=args.ema,
+        mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration,
+        hold_out_fold=args.hold_out_fold, ema_decay=args.ema,
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
         early_frame_weight=args.early_frame_weight,
     )  # fmt: skip

@@ -24,7 +24,8 @@ def _data_root(args: argparse.Namespace) -> Path:
 def _train_thigh(args: argparse.Namespace) -> int:
     settings = ThighTrainSettings(data_root=str(_data_root(args)), run_dir=str(args.run_dir), seed=args.seed,
                                   steps=args.steps, batch_size=args.batch_size, lr=args.lr,
-                                  hold_out_calibration=args.hold_out_calibration)  # fmt: skip
+                                  hold_out_calibration=args.hold_out_calibration,
+                                  hold_out_fold=args.hold_out_fold)  # fmt: skip
     print(json.dumps(train_thigh(settings), indent=2))
     return 0
 
@@ -32,19 +33,32 @@ def _train_thigh(args: argparse.Namespace) -> int:
 def _fit_variance(args: argparse.Namespace) -> int:
     aepm_path = args.weights or default_weights(args.sensors)
     thigh_path = args.thigh_weights or default_thigh_weights()
-    held_out = collect_held_out(
-        load_model(aepm_path), load_thigh(thigh_path), args.sensors, _data_root(args),
-        NOISE_PROFILES[args.noise], args.seed, args.split,
-    )  # fmt: skip
+    if args.fold_weights and args.split != "calibration":
+        raise ValueError("--fold-weights add the fold split to the calibration split: use --split calibration")
+    data_root, noise = _data_root(args), NOISE_PROFILES[args.noise]
+    # every model loads before the minutes of collecting: a bad path fails at once
+    models = {args.split: (load_model(aepm_path), load_thigh(thigh_path))}
+    if args.fold_weights:
+        models["fold"] = (load_model(args.fold_weights[0]), load_thigh(args.fold_weights[1]))
+    held_out = [
+        series
+        for split, (model, thigh) in models.items()
+        for series in collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split)
+    ]
     calibrations, figures = fit_from_series(held_out)
     out = args.out or default_calibrations(args.sensors)
     record = {
         "command": f"kneestream fit-variance --sensors {args.sensors} --split {args.split} --noise {args.noise} "
                    f"--seed {args.seed}" + (f" --weights {args.weights}" if args.weights else "")
+                   + (f" --fold-weights {' '.join(map(str, args.fold_weights))}" if args.fold_weights else "")
                    + (f" --out {out}" if args.out else ""),
         "split": args.split, "inputs": ["angles", "imu"],
         "aepm_weights": {"path": Path(aepm_path).name, "sha256": sha256(aepm_path)},
         "thigh_weights": {"path": Path(thigh_path).name, "sha256": sha256(thigh_path)},
+        "fold_weights": {
+            source: {"path": Path(path).name, "sha256": sha256(path)}
+            for source, path in zip(("aepm", "thigh"), args.fold_weights, strict=True)
+        } if args.fold_weights else None,
         "held_out": figures,
     }  # fmt: skip
     save_calibrations(calibrations, record, out)
@@ -55,11 +69,16 @@ def _fit_variance(args: argparse.Namespace) -> int:
 
 
 def add_hold_out_flag(parser: argparse.ArgumentParser) -> None:
-    """``--hold-out-calibration``, for every command that trains a model."""
+    """``--hold-out-calibration`` and ``--hold-out-fold``, for every command that trains a model."""
     parser.add_argument(
         "--hold-out-calibration",
         action="store_true",
         help="leave the calibration split's subjects (Human3.6M S11, CMU 16) out of training",
+    )
+    parser.add_argument(
+        "--hold-out-fold",
+        action="store_true",
+        help="train a fold model: the calibration and the fold split's subjects (Human3.6M S11, S1, CMU 16) out",
     )
 
 
@@ -84,6 +103,10 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     fit.add_argument(
         "--split", default="validation", choices=("validation", "calibration"),
         help="held-out recordings to fit on: calibration only for a model trained with --hold-out-calibration",
+    )  # fmt: skip
+    fit.add_argument(
+        "--fold-weights", type=Path, nargs=2, metavar=("AEPM", "THIGH"),
+        help="fold models (trained with --hold-out-fold): their errors on the fold split join the fit",
     )  # fmt: skip
     fit.add_argument("--out", type=Path, help="default: fusion/weights/variance-<sensors>.json")
     fit.set_defaults(run=_fit_variance)

@@ -42,3 +42,14 @@ def test_no_split_but_test_holds_a_test_files_bytes(data_root):
     held = {path for copy_paths in copies.values() for path in copy_paths}
     for split in ("train", "validation", "calibration"):
         assert not held & {f.path for f in split_files(data_root, split)}, f"{split} holds copies of test files"
+
+
+def test_fold_subjects_leave_training_only_for_fold_models(data_root):
+    fold = {f.path for f in split_files(data_root, "fold")}
+    assert {f.subject for f in split_files(data_root, "fold") if f.dataset == "h36m"} == {"S1"}
+    calibration = {f.path for f in split_files(data_root, "calibration")}
+    assert not fold & calibration and not fold & {f.path for f in split_files(data_root, "test")}
+    fold_train = {f.path for f in split_files(data_root, "train", hold_out_fold=True)}
+    assert not fold_train & (fold | calibration)  # a fold model sees neither group of subjects
+    assert fold <= {f.path for f in split_files(data_root, "train", hold_out=True)}  # the shipped models do
+    assert fold_train < {f.path for f in split_files(data_root, "train", hold_out=True)}

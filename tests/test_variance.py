@@ -82,3 +82,29 @@ def test_a_variance_calibration_serves_only_the_weights_it_was_fitted_for(tmp_pa
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(ValueError, match="not a variance calibration"):
         calibrations_for(shipped, thigh, tmp_path / "bad.json")
+
+
+def test_a_fit_over_two_held_out_splits_reports_each_and_covers_both():
+    """The fold split (people as new as the calibration subjects, scored by fold models) joins the
+    fit: one calibration then covers a harder new person too, and each split gets its figures."""
+    from fusion.fit_variance import HeldOutSeries, fit_from_series
+    from fusion.offline import KneeSeries
+
+    rng = np.random.default_rng(1)
+    t = np.arange(1500) / 50.0
+    series = []
+    for split, error_sd_deg in (("calibration", 4.0), ("calibration", 4.0), ("fold", 8.0), ("fold", 8.0)):
+        truth = 40.0 + 30.0 * np.sin(2 * np.pi * 0.9 * t + rng.uniform(0, 6))
+        drift = np.convolve(rng.normal(0.0, error_sd_deg, len(t) + 24), np.ones(25) / 5.0, "valid")  # sd ≈ error_sd
+        aepm = KneeSeries(truth + drift, np.full(len(t), 9.0))
+        thigh = KneeSeries(truth + rng.normal(0.0, 6.0, len(t)), np.full(len(t), 16.0), np.ones(len(t), bool))
+        series.append(HeldOutSeries(f"{split}-{len(series)}", "angles", split, truth, aepm, thigh))
+    calibrations, figures = fit_from_series(series)
+    by_split = figures["by_split"]
+    assert set(by_split) == {"calibration", "fold"} and by_split["fold"]["n_recordings"] == 2
+    assert by_split["fold"]["aepm"]["rmse_deg"] > 1.5 * by_split["calibration"]["aepm"]["rmse_deg"]
+    assert by_split["fold"]["aepm"]["mean_z2"] > by_split["calibration"]["aepm"]["mean_z2"]
+    assert figures["aepm"]["calibrated"]["coverage_1sigma"] == pytest.approx(0.683, abs=0.05)
+    _, alone = fit_from_series(series[:2])  # the calibration subjects by themselves
+    assert alone["by_split"]["calibration"]["aepm"]["mean_z2"] > 1.25 * by_split["calibration"]["aepm"]["mean_z2"]
+    assert calibrations.aepm != VarianceModel()
