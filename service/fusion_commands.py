@@ -1,5 +1,6 @@
 """Commands of the fusion stage: ``train-thigh`` (the thigh-only estimator) and ``fit-variance``
-(each source's variance recalibration on the validation split)."""
+(each source's variance recalibration on held-out recordings: the validation split, or the
+calibration split with the fold split through fold models)."""
 
 import argparse
 import json
@@ -93,7 +94,7 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     add_hold_out_flag(thigh)
     thigh.set_defaults(run=_train_thigh)
 
-    fit = commands.add_parser("fit-variance", help="recalibrate each source's variance on the validation split")
+    fit = commands.add_parser("fit-variance", help="recalibrate each source's variance on held-out recordings")
     fit.add_argument("--sensors", default="full", choices=("full", "sparse8", "legs4"))
     fit.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
     fit.add_argument("--weights", type=Path, help="AEPM weights (default: the shipped model of the preset)")
