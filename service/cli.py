@@ -62,6 +62,8 @@ def _train(args: argparse.Namespace) -> int:
         raise ValueError(f"--ema is a decay per step, at least 0 and below 1, not {args.ema}")
     if not 0.0 <= args.mirror <= 1.0:
         raise ValueError(f"--mirror is a share of windows, between 0 and 1, not {args.mirror}")
+    if not 0.0 <= args.drop_path < 1.0:
+        raise ValueError(f"--drop-path is a probability, at least 0 and below 1, not {args.drop_path}")
     run_dir = args.run_dir or Path("runs") / args.sensors
     if args.fresh:
         for name in ("checkpoint.pt", "best.pt", "metrics.jsonl", "summary.json"):
@@ -72,7 +74,7 @@ def _train(args: argparse.Namespace) -> int:
         stage_two_epoch=args.stage_two_epoch, patience=args.patience, threads=args.threads,
         max_minutes=args.max_minutes, perturb_inputs=args.sensors != "paper" if args.perturb is None else args.perturb,
         mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration,
-        hold_out_fold=args.hold_out_fold, ema_decay=args.ema,
+        hold_out_fold=args.hold_out_fold, ema_decay=args.ema, drop_path=args.drop_path,
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
         early_frame_weight=args.early_frame_weight,
     )  # fmt: skip
@@ -205,6 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=_TRAIN_DEFAULTS.ema_decay,
         help="decay per step of the weights' moving average that is validated and kept (0: none)",
     )
+    fit.add_argument(
+        "--drop-path", type=float, default=_TRAIN_DEFAULTS.drop_path,
+        help="stochastic depth at the last layer, linear from 0 (the paper's 0.2; default 0)",
+    )  # fmt: skip
     fit.add_argument(
         "--temporal-span", type=int, default=_TRAIN_DEFAULTS.temporal_span,
         help="frames each temporal layer attends to, with relative positions (0: the paper's whole window)",
