@@ -4,7 +4,7 @@ import time
 
 import numpy as np
 
-from bench.service_burst import burst
+from bench.service_burst import burst, messages_told_of
 from service.inbox import Inbound, Inbox
 from tests.test_service import _free_port
 
@@ -27,11 +27,9 @@ def test_the_inbox_drops_the_oldest_first_and_counts_them():
 def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_root):
     r = burst(data_root, f"tcp/127.0.0.1:{_free_port()}", max_queued=2000)
     counters = r["status"]["counters"]
-    rejected = sum(v for k, v in counters.items() if k.startswith("rejected_"))
     assert r["rate_per_s"] > 5 * 240  # a burst indeed: 240 messages/s is this suit's real time
-    assert counters["dropped_overload"] > 0 and r["queued_max"] <= 2000
-    reused = counters.get("reused_after_clock_restart", 0)  # refused, then a new clock's start
-    assert counters["accepted"] + rejected + counters["dropped_overload"] - reused == r["sent"]  # all told of
+    assert counters["dropped_overload"] > 0 and counters["accepted"] > 0 and r["queued_max"] <= 2000
+    assert messages_told_of(counters) == r["sent"]  # all told of, each once
     before_mb, peak_mb, _ = r["rss_mb"]
     assert peak_mb - before_mb < 300  # the inbox holds 2000 messages of 1.5 kB
     assert r["status_reply_s"] < 2.0  # the daemon answers while it drowns
