@@ -67,7 +67,7 @@ def knee_euler_from_token(knee: np.ndarray, preset: str) -> np.ndarray:
 
 def _category(path: Path) -> str:
     """A recording's category from its name: the stem without its take number."""
-    return re.sub(r"_\d+$", "", re.sub(r"\.(txt|bvh)(\.(gz|xz))?$", "", path.name))
+    return re.sub(r"_\d+$", "", re.sub(r"\.(txt|bvh|amc)(\.(gz|xz))?$", "", path.name))
 
 
 def _load(file: DatasetFile | Path, format: str | None, rig: str | None) -> tuple[Recording, str]:

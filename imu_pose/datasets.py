@@ -1,7 +1,8 @@
 """The folders of the shared data: what each file is, its format, rig and category.
 
 Datasets are recognised by the name of the folder they sit in (``h36m``, ``cmu_expmap``,
-``cmu_bvh``, ``bandai1``); any other file needs its format given explicitly.
+``cmu_bvh``, ``bandai1``, ``cmu_amc``, ``hdm05``, ``bandai2``); any other file needs its format
+given explicitly.
 """
 
 import csv
@@ -11,8 +12,11 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
-DATASETS = ("h36m", "cmu_expmap", "cmu_bvh", "bandai1")
-_PATTERN = {"h36m": "S*/*.txt*", "cmu_expmap": "*/*/*.txt*", "cmu_bvh": "*.bvh*", "bandai1": "*.bvh*"}
+DATASETS = ("h36m", "cmu_expmap", "cmu_bvh", "bandai1", "cmu_amc", "hdm05", "bandai2")
+_PATTERN = {
+    "h36m": "S*/*.txt*", "cmu_expmap": "*/*/*.txt*", "cmu_bvh": "*.bvh*", "bandai1": "*.bvh*",
+    "cmu_amc": "*/*.amc*", "hdm05": "*/*.amc*", "bandai2": "*.bvh*",
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -22,12 +26,14 @@ class DatasetFile:
     format: str
     rig: str | None
     category: str
-    subject: str  # "S5" for Human3.6M, "03" for CMU BVH, the split folder for CMU exp-map, style for Bandai
+    # "S5" for Human3.6M, "03" for CMU BVH and AMC, the split folder for CMU exp-map, the actor for
+    # HDM05 ("bd"), the style for Bandai
+    subject: str
     rate_hz: float | None = None  # a correction of the file's own frame rate, where it is wrong
 
 
 def _stem(path: Path) -> str:
-    return re.sub(r"\.(txt|bvh)(\.(gz|xz))?$", "", path.name)
+    return re.sub(r"\.(txt|bvh|amc)(\.(gz|xz))?$", "", path.name)
 
 
 def describe(path: str | Path) -> DatasetFile | None:
@@ -42,12 +48,21 @@ def describe(path: str | Path) -> DatasetFile | None:
             return DatasetFile(path, dataset, "h36m", None, re.sub(r"_\d+$", "", stem), path.parent.name)
         if dataset == "cmu_expmap":
             return DatasetFile(path, dataset, "cmu-expmap", None, path.parent.name, path.parent.parent.name)
-        if dataset == "cmu_bvh":
+        if dataset in ("cmu_bvh", "cmu_amc"):
             subject, _, trial = stem.partition("_")
-            entry = _cmu_index(path.parent.parent / "cmu_index.csv").get((int(subject), int(trial)))
+            index = path.parent.parent / "cmu_index.csv" if dataset == "cmu_bvh" else path.parents[2] / "cmu_index.csv"
+            entry = _cmu_index(index).get((int(subject), int(trial))) if subject.isdigit() and trial.isdigit() else None
             description, rate = entry if entry else ("unknown", None)
+            if dataset == "cmu_amc":
+                return DatasetFile(path, dataset, "amc", "cmu_asf", description, subject, rate)
             return DatasetFile(path, dataset, "bvh", None, description, subject, rate)
-        # bandai1: dataset-1_<action>_<style>_<n>
+        if dataset == "hdm05":
+            # HDM_<actor>_<motion>_<take>_<rate>: the motion without its take is the category
+            fields = stem.split("_")
+            category = fields[2] if len(fields) == 5 else "unknown"
+            rate = float(fields[4]) if len(fields) == 5 and fields[4].isdigit() else None
+            return DatasetFile(path, dataset, "amc", "hdm05", category, path.parent.name, rate)
+        # bandai1 and bandai2: dataset-N_<action>_<style>_<n>, one rig for both
         fields = stem.split("_")
         return DatasetFile(path, dataset, "bvh", "bandai1", fields[1], fields[2] if len(fields) > 3 else "")
     return None

@@ -36,7 +36,7 @@ from imu_pose.errors import MotionFileError
 from imu_pose.segments import SEGMENTS, TPOSE_BONE_DIRECTION
 from imu_pose.skeleton import Skeleton, forward_kinematics
 
-BUILTIN_RIGS = ("h36m", "cmu_expmap", "cmu_bvh", "cmu_asf_bvh", "bandai1")
+BUILTIN_RIGS = ("h36m", "cmu_expmap", "cmu_bvh", "cmu_asf_bvh", "bandai1", "cmu_asf", "hdm05")
 _AXES = {
     "+X": (1, 0, 0),
     "-X": (-1, 0, 0),

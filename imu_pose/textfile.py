@@ -11,8 +11,12 @@ _GZIP_MAGIC = b"\x1f\x8b"
 _XZ_MAGIC = b"\xfd7zXZ\x00"
 
 
-def read_text(path: str | Path) -> str:
-    """The whole decompressed text of ``path``; a one-line :class:`MotionFileError` on failure."""
+def read_text(path: str | Path, latin1_fallback: bool = False) -> str:
+    """The whole decompressed text of ``path``; a one-line :class:`MotionFileError` on failure.
+
+    ``latin1_fallback``: text that is not UTF-8 is read as Latin-1 instead of failing (ASF/AMC
+    exporters write Windows paths in the local code page into comment lines, as HDM05's "für").
+    """
     path = Path(path)
     try:
         with path.open("rb") as raw:
@@ -32,6 +36,8 @@ def read_text(path: str | Path) -> str:
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as error:
+        if latin1_fallback and b"\x00" not in data:
+            return data.decode("latin-1")
         raise MotionFileError(path, f"not a text file (byte {error.start} is not UTF-8)") from None
 
 

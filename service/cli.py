@@ -32,11 +32,13 @@ from imu_pose.inspection import summarise
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationSettings
 from imu_pose.recording import FORMATS, load_recording
+from imu_pose.rig import BUILTIN_RIGS
 from service.commands import add_commands
 from service.demo import run_demo
 from service.fusion_commands import add_fusion_commands, add_hold_out_flag
 
 _TRAIN_DEFAULTS = TrainSettings()
+_RIG_HELP = f"BVH or AMC rig: a built-in name ({', '.join(BUILTIN_RIGS)}) or a mapping file"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,7 +49,7 @@ class _Parser(argparse.ArgumentParser):
 def _inspect(args: argparse.Namespace) -> int:
     known = describe(args.file)
     rate_hz = known.rate_hz if known else None
-    recording = load_recording(args.file, args.format, args.rig, rate_hz=rate_hz)
+    recording = load_recording(args.file, args.format, args.rig, rate_hz=rate_hz, asf=args.asf)
     summary = summarise(recording)
     if args.json:
         print(json.dumps(summary.as_dict(), indent=2))
@@ -84,7 +86,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _expand(data: list[Path], format: str) -> list[Path]:
-    marker = {"h36m": ".txt", "cmu-expmap": ".txt", "bvh": ".bvh"}[format]
+    marker = {"h36m": ".txt", "cmu-expmap": ".txt", "bvh": ".bvh", "amc": ".amc"}[format]
     files: list[Path] = []
     for item in data:
         if item.is_dir():
@@ -182,7 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     inspect = commands.add_parser("inspect", help="what a recording holds: rate, frames, segments, knee range")
     inspect.add_argument("file", type=Path)
     inspect.add_argument("--format", required=True, choices=FORMATS)
-    inspect.add_argument("--rig", help="BVH rig: a built-in name (cmu_bvh, bandai1) or a mapping file")
+    inspect.add_argument("--rig", help=_RIG_HELP)
+    inspect.add_argument("--asf", type=Path, help="an AMC's skeleton file (default: the ASF beside it)")
     inspect.add_argument("--json", action="store_true", help="print the summary as JSON")
     inspect.set_defaults(run=_inspect)
 
@@ -234,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")
     evaluate.add_argument("data", nargs="+", type=Path, help="files or folders")
     evaluate.add_argument("--format", required=True, choices=FORMATS)
-    evaluate.add_argument("--rig", help="BVH rig: a built-in name or a mapping file")
+    evaluate.add_argument("--rig", help=_RIG_HELP)
     evaluate.add_argument(
         "--input", default="angles", choices=("angles", "imu"), help="mocap joint angles, or synthetic IMUs"
     )
@@ -256,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     attention = commands.add_parser("attention", help="where the masked knee looks: spatial attention per layer")
     attention.add_argument("files", nargs="+", type=Path)
     attention.add_argument("--format", required=True, choices=FORMATS)
-    attention.add_argument("--rig", help="BVH rig: a built-in name or a mapping file")
+    attention.add_argument("--rig", help=_RIG_HELP)
     attention.add_argument("--sensors", default="paper", choices=("paper", "full", "sparse8", "legs4"))
     attention.add_argument("--weights", type=Path, help="default: the shipped model of the preset")
     attention.add_argument("--out", type=Path, default=Path("attention"), help="folder for JSON and PNG")

@@ -19,6 +19,7 @@ from imu_pose.datasets import describe
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
 from imu_pose.recording import load_recording
+from imu_pose.rig import BUILTIN_RIGS
 from imu_pose.synthetic import synthesize
 from service.daemon import Daemon
 from service.listen import Listener
@@ -141,7 +142,7 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     replay = commands.add_parser("replay", help="publish a synthetic IMU suit made from mocap")
     replay.add_argument("mocap", nargs="+", type=Path)
     replay.add_argument("--format", choices=formats, default="bvh")
-    replay.add_argument("--rig")
+    replay.add_argument("--rig", help=f"BVH or AMC rig: a built-in name ({', '.join(BUILTIN_RIGS)}) or a mapping file")
     replay.add_argument("--device", default="demo")
     replay.add_argument("--imu-rate", type=float, default=100.0)
     replay.add_argument("--noise", choices=tuple(NOISE_PROFILES), default="mems")
