@@ -36,6 +36,7 @@ from imu_pose.rig import BUILTIN_RIGS
 from service.commands import add_commands
 from service.demo import run_demo
 from service.fusion_commands import add_fusion_commands, add_hold_out_flag
+from service.rig_command import add_rig_commands
 
 _TRAIN_DEFAULTS = TrainSettings()
 _RIG_HELP = f"BVH or AMC rig: a built-in name ({', '.join(BUILTIN_RIGS)}) or a mapping file"
@@ -278,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(run=lambda a: run_demo(a.data, a.out, a.recording, a.speed))
     add_commands(commands, FORMATS)
     add_fusion_commands(commands)
+    add_rig_commands(commands)
     return parser
 
 
