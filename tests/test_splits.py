@@ -1,4 +1,13 @@
+import gzip
+import hashlib
+import lzma
+
+import numpy as np
+
 from aepm.splits import copies_of_test_files, split_files
+from imu_pose.datasets import discover
+from imu_pose.expmap_skeletons import CMU_EXPMAP_SKELETON
+from imu_pose.textfile import read_text
 
 
 def test_splits_are_disjoint_and_keep_test_subjects_out(data_root):
@@ -53,3 +62,88 @@ def test_fold_subjects_leave_training_only_for_fold_models(data_root):
     assert not fold_train & (fold | calibration)  # a fold model sees neither group of subjects
     assert fold <= {f.path for f in split_files(data_root, "train", hold_out=True)}  # the shipped models do
     assert fold_train < {f.path for f in split_files(data_root, "train", hold_out=True)}
+
+
+NEW_DATASETS = ("cmu_amc", "hdm05", "bandai2")
+# Bandai dataset-2's actors, by the style groups its root offsets fall into (data README).
+BANDAI2_ACTOR = {"masculine": "A", "normal": "A", "feminine": "B", "youthful": "B"}
+# Sides that must not share a capture; validation and calibration may (CMU 16 is both).
+APART = [("train", "validation"), ("train", "test"), ("train", "calibration"), ("validation", "test"),
+         ("calibration", "test")]  # fmt: skip
+
+
+def _person(file):
+    if file.dataset in ("cmu_bvh", "cmu_amc"):
+        return f"cmu {file.subject}"
+    if file.dataset == "bandai2":
+        return f"bandai2 actor {BANDAI2_ACTOR[file.subject]}"
+    return f"{file.dataset} {file.subject}"
+
+
+def test_every_new_file_is_in_exactly_one_split_by_person(data_root):
+    sides = {}
+    for split in ("train", "validation", "test"):
+        for file in split_files(data_root, split, (*NEW_DATASETS, "cmu_bvh")):
+            sides.setdefault(file.path, []).append(split)
+    files = [file for dataset in (*NEW_DATASETS, "cmu_bvh") for file in discover(data_root, dataset)]
+    assert len([f for f in files if f.dataset in NEW_DATASETS]) == 68 + 288 + 1651
+    assert [f.path for f in files if len(sides.get(f.path, [])) != 1] == []
+    by_person = {}
+    for file in files:
+        by_person.setdefault(_person(file), set()).add(sides[file.path][0])
+    assert {person: s for person, s in by_person.items() if len(s) > 1} == {}
+    assert by_person["hdm05 tr"] == {"validation"} and by_person["bandai2 actor B"] == {"validation"}
+    assert by_person["cmu 16"] == by_person["cmu 35"] == {"validation"}
+    assert by_person["cmu 03"] == by_person["cmu 06"] == {"test"}
+    calibration = {_person(f) for f in split_files(data_root, "calibration", (*NEW_DATASETS, "cmu_bvh"))}
+    assert calibration == {"cmu 16"}
+
+
+def _content_digest(path):
+    """sha256 of the decompressed bytes: a copy recompressed (gzip against xz) is still a copy."""
+    data = path.read_bytes()
+    if data.startswith(b"\x1f\x8b"):
+        data = gzip.decompress(data)
+    elif data.startswith(b"\xfd7zXZ\x00"):
+        data = lzma.decompress(data)
+    return hashlib.sha256(data).hexdigest()
+
+
+def _right_knee_fingerprints(data_root):
+    """(subject, trial) of each cmu_expmap file that is a cmu_amc capture: its right-knee angle (the
+    ASF's one-DOF rtibia value, the magnitude of the exp-map's r_knee row) agrees over 100 frames
+    to 0.01 deg. Read from the text, for speed: only the first frames matter."""
+    amc = {}
+    for file in discover(data_root, "cmu_amc"):
+        lines = read_text(file.path).splitlines()
+        knee = [abs(float(line.split()[1])) for line in lines if line.startswith("rtibia ")][:100]
+        amc[file.path.name.split(".")[0]] = np.array(knee)
+    column = 3 * (1 + CMU_EXPMAP_SKELETON.index("r_knee"))
+    found = {}
+    for file in discover(data_root, "cmu_expmap"):
+        rows = read_text(file.path).splitlines()[1:101]  # the exp-map copy repeats the first frame
+        knee = np.degrees([np.linalg.norm([float(v) for v in row.split(",")[column : column + 3]]) for row in rows])
+        for trial, curve in amc.items():
+            if len(curve) == len(knee) == 100 and np.max(np.abs(curve - knee)) < 0.01:
+                found[file.path] = tuple(trial.split("_"))
+    return found
+
+
+def test_no_capture_lands_on_two_sides(data_root):
+    """By content (the same bytes, however compressed) and by CMU trial (the same subject and trial
+    in cmu_bvh, cmu_amc and, found by its knee curve, cmu_expmap)."""
+    expmap_trials = _right_knee_fingerprints(data_root)
+    assert len(expmap_trials) >= 30  # 33 on 2027-01-06: walking and walking_extra of ten subjects
+    sides = {}
+    for split in ("train", "validation", "test", "calibration"):
+        # train as the calibrated models see it: the calibration split's people held out
+        for file in split_files(data_root, split, hold_out=split == "train"):
+            keys = [("content", _content_digest(file.path))]
+            if file.dataset in ("cmu_bvh", "cmu_amc"):
+                keys.append(("cmu trial", tuple(file.path.name.split(".")[0].split("_"))))
+            elif file.path in expmap_trials:
+                keys.append(("cmu trial", expmap_trials[file.path]))
+            for key in keys:
+                sides.setdefault(key, {}).setdefault(split, []).append(file.path.name)
+    clashes = {key: held for key, held in sides.items() if any(a in held and b in held for a, b in APART)}
+    assert clashes == {}, f"captures on two sides: {list(clashes.items())[:3]}"
