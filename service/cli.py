@@ -56,7 +56,7 @@ def _inspect(args: argparse.Namespace) -> int:
         print(json.dumps(summary.as_dict(), indent=2))
     else:
         print(summary.as_text())
-    return 0
+    return 1 if summary.warnings else 0  # read, but its posture is no body's: the mapping looks wrong
 
 
 def _train(args: argparse.Namespace) -> int:
