@@ -145,19 +145,14 @@ def suggest_rig(motions: Sequence[Motion], name: str, draft: Rig | None = None) 
 
 
 def _detect_up(positions: np.ndarray) -> str:
-    """``+y`` or ``+z``: the axis the body is tallest along, the feet at its low end."""
+    """``+y`` or ``+z``: the axis the body is tallest along (rigs stand the right way up; a root
+    that stays at the floor while the body walks, as Bandai's, defeats any test of which end is down)."""
     positions = positions[:, body_joints(positions)]
     extent = np.median(positions.max(axis=1) - positions.min(axis=1), axis=0)
-    axis = int(np.argmax(extent))
-    root = positions[:, :1, axis]
-    farthest = np.take_along_axis(
-        positions[:, :, axis] - root, np.abs(positions[:, :, axis] - root).argmax(axis=1)[:, None], 1
-    )
-    sign = "+" if np.median(farthest) < 0 else "-"  # the feet, farthest from the root, are down
-    up = sign + "xyz"[axis]
-    if up not in ("+y", "+z"):
-        raise ValueError(f"the body stands along {up}; rig mappings know only +y and +z up")
-    return up
+    axis = "xyz"[int(np.argmax(extent))]
+    if axis == "x":
+        raise ValueError("the body stands along x; rig mappings know only +y and +z up")
+    return "+" + axis
 
 
 def _detect_unit(size: float) -> float:
