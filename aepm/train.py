@@ -32,10 +32,30 @@ from aepm.windows import (
     token_statistics,
     track_from_file,
 )
+from imu_pose.datasets import DATASETS
 
-# The paper preset reads Human3.6M only; the sensor presets train on every dataset.
+# The paper preset reads Human3.6M only. ALL_DATASETS are the folders the shipped models were
+# trained on, and what an empty ``datasets`` setting means, so that runs, model cards and variance
+# fits made before the new folders (cmu_amc, hdm05, bandai2) resume and read as they did; the
+# command line's ``--datasets`` default for the sensor presets is every folder (DATASETS).
 PRESET_DATASETS = {"paper": ("h36m",)}
 ALL_DATASETS = ("h36m", "cmu_expmap", "cmu_bvh", "bandai1")
+
+
+def parse_datasets(text: str) -> tuple[str, ...]:
+    """``--datasets``: "all" (every folder of the shared data), "shipped" (ALL_DATASETS) or
+    comma-separated folder names; ValueError naming the unknown ones."""
+    if text == "all":
+        return DATASETS
+    if text == "shipped":
+        return ALL_DATASETS
+    names = tuple(name.strip() for name in text.split(",") if name.strip())
+    unknown = [name for name in names if name not in DATASETS]
+    if unknown or not names:
+        raise ValueError(
+            f"unknown dataset(s) {', '.join(unknown) or text!r}; choose from all, shipped, {', '.join(DATASETS)}"
+        )
+    return names
 
 
 @dataclass(frozen=True)
@@ -213,7 +233,12 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     if checkpoint_path.exists():
         saved = torch.load(checkpoint_path, weights_only=True)
         if _with_defaults(saved["settings"]) != _comparable(settings):
-            raise ValueError(f"{checkpoint_path} was made with other settings; use another --run-dir or --fresh")
+            before, now = _with_defaults(saved["settings"]), _comparable(settings)
+            changed = ", ".join(sorted(k for k in now if before.get(k) != now[k]))
+            raise ValueError(
+                f"{checkpoint_path} was made with other settings ({changed}); use another --run-dir or --fresh"
+                + ("; runs made before the new folders read --datasets shipped" if "datasets" in changed else "")
+            )
         model.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
         if averaged is not None:

@@ -1,14 +1,40 @@
-"""Print frames and duration per dataset folder of the shared data, reading every file.
+"""Print files, frames, hours and people per dataset folder of the shared data, and per split
+(aepm/splits.toml), reading every file.
 
 python scripts/summarise_data.py [DATA_ROOT]
+
+People: Human3.6M subjects, CMU subjects (cmu_bvh and cmu_amc count the same person once), HDM05
+actors and Bandai dataset-2's two actors here (masculine + normal, feminine + youthful: the style
+groups its root offsets fall into). cmu_expmap names no subjects and bandai1 no actors: "?".
 """
 
 import sys
 import time
 from pathlib import Path
 
-from imu_pose.datasets import DATASETS, default_data_root, discover
+from aepm.splits import split_files
+from imu_pose.datasets import DATASETS, DatasetFile, default_data_root, discover
 from imu_pose.recording import load_recording
+
+SPLITS = ("train", "validation", "test", "calibration")
+BANDAI2_ACTOR = {"masculine": "A", "normal": "A", "feminine": "B", "youthful": "B"}
+
+
+def person(file: DatasetFile) -> str | None:
+    """Who was captured, where the folder says; ``None`` where it does not."""
+    if file.dataset in ("cmu_bvh", "cmu_amc"):
+        return f"cmu {file.subject}"
+    if file.dataset == "bandai2":
+        return f"bandai2 actor {BANDAI2_ACTOR.get(file.subject, file.subject)}"
+    if file.dataset in ("h36m", "hdm05"):
+        return f"{file.dataset} {file.subject}"
+    return None
+
+
+def _people(files: list[DatasetFile]) -> str:
+    named = {person(f) for f in files}
+    known = len(named - {None})
+    return f"{known}" + ("+?" if None in named else "")
 
 
 def main() -> int:
@@ -16,20 +42,35 @@ def main() -> int:
     if root is None:
         print("no shared data folder found; pass it as the argument", file=sys.stderr)
         return 2
-    print(f"{'folder':<12} {'files':>5} {'frames':>9} {'hours':>7} {'rates (Hz)':<14} read time")
+    seconds_of: dict[Path, tuple[int, float]] = {}
+    print(f"{'folder':<12} {'files':>5} {'frames':>9} {'hours':>7} {'people':>6} {'rates (Hz)':<14} read time")
     for dataset in DATASETS:
         files = discover(root, dataset)
         started = time.perf_counter()
-        frames, seconds, rates = 0, 0.0, set()
+        rates = set()
         for file in files:
             motion = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz).motion
-            frames += motion.n_frames
-            seconds += motion.duration_s
+            seconds_of[file.path] = (motion.n_frames, motion.duration_s)
             rates.add(round(motion.rate_hz, 2))
         elapsed = time.perf_counter() - started
+        frames = sum(seconds_of[f.path][0] for f in files)
+        hours = sum(seconds_of[f.path][1] for f in files) / 3600
         rate_text = ",".join(f"{r:g}" for r in sorted(rates))
-        hours = seconds / 3600
-        print(f"{dataset:<12} {len(files):>5} {frames:>9} {hours:>7.3f} {rate_text:<14} {elapsed:.1f} s")
+        counts = f"{len(files):>5} {frames:>9} {hours:>7.3f} {_people(files):>6}"
+        print(f"{dataset:<12} {counts} {rate_text:<14} {elapsed:.1f} s")
+    print("\nper split (train as the paper's split: calibration people included; calibration overlaps validation)")
+    print(f"{'split':<12} {'folder':<12} {'files':>5} {'frames':>9} {'hours':>7} {'people':>6}")
+    for split in SPLITS:
+        chosen = split_files(root, split)
+        for dataset in DATASETS:
+            files = [f for f in chosen if f.dataset == dataset]
+            if files:
+                frames = sum(seconds_of[f.path][0] for f in files)
+                hours = sum(seconds_of[f.path][1] for f in files) / 3600
+                print(f"{split:<12} {dataset:<12} {len(files):>5} {frames:>9} {hours:>7.3f} {_people(files):>6}")
+        frames = sum(seconds_of[f.path][0] for f in chosen)
+        hours = sum(seconds_of[f.path][1] for f in chosen) / 3600
+        print(f"{split:<12} {'(all)':<12} {len(chosen):>5} {frames:>9} {hours:>7.3f} {_people(chosen):>6}")
     return 0
 
 

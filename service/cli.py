@@ -15,7 +15,7 @@ import numpy as np
 from aepm.attention import knee_attention, write_attention
 from aepm.evaluate import estimate_track, score
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
-from aepm.train import TrainSettings, train
+from aepm.train import TrainSettings, parse_datasets, train
 from aepm.weights import default_weights, load_model, sha256
 from aepm.windows import MODEL_RATE_HZ, TokenTrack, track_from_file, track_from_imu
 from fusion.figure import plot_fusion
@@ -35,7 +35,7 @@ from imu_pose.recording import FORMATS, load_recording
 from imu_pose.rig import BUILTIN_RIGS
 from service.commands import add_commands
 from service.demo import run_demo
-from service.fusion_commands import add_fusion_commands, add_hold_out_flag
+from service.fusion_commands import add_datasets_flag, add_fusion_commands, add_hold_out_flag
 from service.rig_command import add_rig_commands
 
 _TRAIN_DEFAULTS = TrainSettings()
@@ -79,11 +79,18 @@ def _train(args: argparse.Namespace) -> int:
         mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration,
         hold_out_fold=args.hold_out_fold, ema_decay=args.ema, drop_path=args.drop_path,
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
-        early_frame_weight=args.early_frame_weight,
+        early_frame_weight=args.early_frame_weight, datasets=_datasets(args),
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def _datasets(args: argparse.Namespace) -> tuple[str, ...]:
+    """``--datasets``, else every folder for the sensor presets (the paper preset: Human3.6M)."""
+    if args.datasets is None:
+        return () if args.sensors == "paper" else parse_datasets("all")
+    return parse_datasets(args.datasets)
 
 
 def _expand(data: list[Path], format: str) -> list[Path]:
@@ -233,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="IMU-like input errors (default: on for the sensor presets, off for paper)",
     )  # fmt: skip
     add_hold_out_flag(fit)
+    add_datasets_flag(fit)
     fit.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")

@@ -7,6 +7,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from aepm.train import parse_datasets
 from aepm.weights import default_weights, load_model, sha256
 from fusion.fit_variance import collect_held_out, fit_from_series
 from fusion.thigh_training import ThighTrainSettings, load_thigh, train_thigh
@@ -26,7 +27,8 @@ def _train_thigh(args: argparse.Namespace) -> int:
     settings = ThighTrainSettings(data_root=str(_data_root(args)), run_dir=str(args.run_dir), seed=args.seed,
                                   steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                   hold_out_calibration=args.hold_out_calibration,
-                                  hold_out_fold=args.hold_out_fold)  # fmt: skip
+                                  hold_out_fold=args.hold_out_fold,
+                                  datasets=parse_datasets(args.datasets or "all"))  # fmt: skip
     print(json.dumps(train_thigh(settings), indent=2))
     return 0
 
@@ -83,6 +85,14 @@ def add_hold_out_flag(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_datasets_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--datasets",
+        help="shared-data folders to read through aepm/splits.toml: all (the default; the paper preset "
+        "reads h36m), shipped (the shipped models' h36m,cmu_expmap,cmu_bvh,bandai1) or names, comma-separated",
+    )
+
+
 def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     thigh = commands.add_parser("train-thigh", help="train the thigh-only knee estimator")
     thigh.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
@@ -92,6 +102,7 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     thigh.add_argument("--batch-size", type=int, default=_THIGH_DEFAULTS.batch_size)
     thigh.add_argument("--lr", type=float, default=_THIGH_DEFAULTS.lr)
     add_hold_out_flag(thigh)
+    add_datasets_flag(thigh)
     thigh.set_defaults(run=_train_thigh)
 
     fit = commands.add_parser("fit-variance", help="recalibrate each source's variance on held-out recordings")
