@@ -21,7 +21,8 @@ rotation onto the segment's T-pose direction. Where ``turn = [x, y, z]`` (a rota
 degrees, canonical frame) is given, the T-pose orientation is finally turned by it: for rigs whose
 zero pose puts a segment in no natural posture (the Human3.6M head is pitched 26 degrees back),
 ``scripts/rig_posture.py`` measures the turn that brings its mean walking posture in line with the
-other rigs. Segments a rig does not list are simply missing.
+other rigs, and ``kneestream rig suggest`` (``imu_pose/rig_suggest.py``) drafts joints, axes and turns
+for a new rig. Segments a rig does not list are simply missing.
 """
 
 import tomllib
