@@ -15,7 +15,7 @@ import numpy as np
 from aepm.attention import knee_attention, write_attention
 from aepm.evaluate import estimate_track, score
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
-from aepm.train import TrainSettings, parse_datasets, train
+from aepm.train import DEFAULT_DATASETS, TrainSettings, parse_datasets, train
 from aepm.weights import default_weights, load_model, sha256
 from aepm.windows import MODEL_RATE_HZ, TokenTrack, track_from_file, track_from_imu
 from fusion.figure import plot_fusion
@@ -87,9 +87,9 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _datasets(args: argparse.Namespace) -> tuple[str, ...]:
-    """``--datasets``, else every folder for the sensor presets (the paper preset: Human3.6M)."""
+    """``--datasets``, else DEFAULT_DATASETS for the sensor presets (the paper preset: Human3.6M)."""
     if args.datasets is None:
-        return () if args.sensors == "paper" else parse_datasets("all")
+        return () if args.sensors == "paper" else DEFAULT_DATASETS
     return parse_datasets(args.datasets)
 
 

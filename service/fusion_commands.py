@@ -7,7 +7,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from aepm.train import parse_datasets
+from aepm.train import DEFAULT_DATASETS, parse_datasets
 from aepm.weights import default_weights, load_model, sha256
 from fusion.fit_variance import collect_held_out, fit_from_series
 from fusion.thigh_training import ThighTrainSettings, load_thigh, train_thigh
@@ -24,11 +24,12 @@ def _data_root(args: argparse.Namespace) -> Path:
 
 
 def _train_thigh(args: argparse.Namespace) -> int:
+    datasets = parse_datasets(args.datasets) if args.datasets else DEFAULT_DATASETS
     settings = ThighTrainSettings(data_root=str(_data_root(args)), run_dir=str(args.run_dir), seed=args.seed,
                                   steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                   hold_out_calibration=args.hold_out_calibration,
                                   hold_out_fold=args.hold_out_fold,
-                                  datasets=parse_datasets(args.datasets or "all"))  # fmt: skip
+                                  datasets=datasets)  # fmt: skip
     print(json.dumps(train_thigh(settings), indent=2))
     return 0
 
@@ -88,8 +89,9 @@ def add_hold_out_flag(parser: argparse.ArgumentParser) -> None:
 def add_datasets_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--datasets",
-        help="shared-data folders to read through aepm/splits.toml: all (the default; the paper preset "
-        "reads h36m), shipped (the shipped models' h36m,cmu_expmap,cmu_bvh,bandai1) or names, comma-separated",
+        help="shared-data folders to read through aepm/splits.toml (default: all but hdm05, whose knees are "
+        "in doubt; the paper preset reads h36m): all, shipped (the shipped models' h36m,cmu_expmap,cmu_bvh,"
+        "bandai1) or names, comma-separated",
     )
 
 
