@@ -25,6 +25,7 @@ from aepm.weights import default_weights, load_model
 from imu_pose.datasets import NO_SHARED_DATA, default_data_root
 from service.daemon import Daemon
 from service.settings import load_settings
+from service.traffic import messages_accounted
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
 PUBLISHER = """
@@ -72,16 +73,6 @@ def rss_mb() -> float:
     return int(re.search(r"VmRSS:\s+(\d+)", Path("/proc/self/status").read_text()).group(1)) / 1024
 
 
-def messages_told_of(counters: dict[str, int]) -> int:
-    """Messages the daemon has dealt with: accepted, rejected or dropped, each once. A batch refused
-    on the old clock and then reused to start a new one is counted twice, so it is taken off once;
-    clock corrections and restarts are events, not messages. (The burst sends only sensors of the
-    daemon's preset: none is ignored.)"""
-    rejected = sum(v for k, v in counters.items() if k.startswith("rejected_"))
-    reused = counters.get("reused_after_clock_restart", 0)
-    return counters.get("accepted", 0) + rejected + counters.get("dropped_overload", 0) - reused
-
-
 def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, seconds: float = 10.0) -> dict:
     """Run the burst; returns its figures and the device's status after the daemon has drained."""
     settings = load_settings(device="burst", listen=[endpoint], max_queued_messages=max_queued, input_timeout_s=30.0)
@@ -111,7 +102,7 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
     publisher.wait(timeout=30)
     sent, last_sent_t_s = int(result[0].split()[0]), float(result[0].split()[1])
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and messages_told_of(daemon.all_counters()) < sent:
+    while time.monotonic() < deadline and messages_accounted(daemon.all_counters()) < sent:
         time.sleep(0.2)
     # Every message is counted on arrival; its frame's estimate follows once the model has run,
     # later on a loaded machine: wait until estimates have stopped coming for a second.

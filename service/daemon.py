@@ -1,8 +1,9 @@
 """``kneestream serve``: devices' IMU streams from Zenoh in, knee estimates out.
 
-Zenoh delivers messages on its own threads; the callbacks only put them in a bounded inbox with
-their time of arrival (a payload over the size limit is counted and not even read), and one worker
-thread validates and processes them in arrival order (the filters and the model keep state).
+Zenoh delivers messages on its own threads; the callbacks count every message, refuse what no
+device may own (a key without a segment, a bad or unserved device name, a payload over the size
+limit: ``service.traffic``) and put the rest in a bounded inbox with their time of arrival; one
+worker thread validates and processes them in arrival order (the filters and the model keep state).
 Every rejected message is counted by reason, per device, and logged (rate-limited), and never
 reaches the output. Each pass of the worker runs AEPM once on the windows of every device whose
 frames completed, then publishes their estimates.
@@ -14,18 +15,27 @@ or replay), the pipeline starts again on that one; one sensor whose clock jumped
 onto the others' once its offset has held (``SensorOffsets``). A calibration refused (someone moved) is counted and the
 protocol restarts with the next messages, as a query on ``kneestream/<device>/calibrate`` does.
 With a ``state_dir``, each calibration is kept, and a restarted daemon resumes on it with its
-first messages (``service.calibration_store``). A device that was estimating and sends nothing
-for ``input_timeout_s`` gets ``no_input`` messages at 10 Hz until it sends again.
+first messages (``service.calibration_store``). A device that was estimating and has had nothing
+*accepted* for ``input_timeout_s`` gets ``no_input`` messages at 10 Hz until it sends again
+(``service.device_state``: only accepted batches are signs of life), and a device waiting for its
+sensors' clock after a new calibration was asked for gets ``calibrating`` at 10 Hz.
+
+A calibration restarts only on an explicit request on the exact key, at most once per
+``calibrate_min_interval_s``; a clock restart needs most sensors on the new clock for
+``RESTART_SPAN_S`` of wall time with samples enough for the rate, while the old clock has lost
+its majority; every batch's time stamps are checked against the IMU rate
+(``service.sample_timing``); and after the daemon itself stood still, frames older than
+``max_queue_age_s`` are skipped, not published late (``service.stall``).
 """
 
 import json
 import logging
+import math
 import os
-import re
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -41,6 +51,7 @@ from imu_pose.calibration import CalibrationError
 from imu_pose.presets import PRESETS
 from imu_pose.segments import SEGMENTS
 from service.calibration_store import CalibrationStore
+from service.device_state import DeviceState
 from service.inbox import Inbound, Inbox
 from service.messages import ImuBatch, KneeEstimate, parse_imu_batch
 from service.pipeline import (
@@ -51,11 +62,24 @@ from service.pipeline import (
     compile_live_kernels,
     prefixes_wanted,
 )
+from service.sample_timing import SampleTiming
 from service.sensor_clock import LEAD_TOLERANCE_S, SensorClockWatch, SensorOffsets
-from service.settings import DEVICE_NAME, ServeSettings
+from service.settings import ServeSettings
+from service.stall import StallWatch
+from service.traffic import (
+    CalibrateRateLimit,
+    TrafficCounters,
+    calibrate_request_error,
+    device_of,
+    is_device_name,
+    is_wildcard,
+    matches,
+    parse_imu_key,
+)
 from service.zenoh_session import open_session
 
 log = logging.getLogger("kneestream.serve")
+QueryHandler = Callable[[zenoh.Query, str | None], None]  # a query, and the device its queryable is for (None: "*")
 CALIBRATING_EVERY_S = 0.1  # sensor time between "calibrating" messages
 NO_INPUT_EVERY_S = 0.1  # wall time between "no_input" messages
 MEANINGLESS_VAR_DEG2 = 1.0e4  # the variance of a message whose angle means nothing
@@ -67,41 +91,9 @@ MAX_AHEAD_S = 1.0
 MAX_REPLAY_SPEED = 20.0
 START_SPAN_S = 0.1  # the sensors' agreement that starts a device's clock ...
 RESTART_SPAN_S = 0.5  # ... and that moves a running device to a new one
+STALL_GAP_S = 0.25  # a gap between the stall watch's ticks this long: the daemon stood still
 MAX_MESSAGES_PER_PASS = 256  # bounds how long a frame waits for the messages drained with it
 LOG_EVERY_S = 1.0  # at most one log line per rejection reason and device per second
-
-
-@dataclass
-class DeviceState:
-    name: str
-    clock: SensorClockWatch
-    pipeline: DevicePipeline | None = None
-    counters: Counter[str] = field(default_factory=Counter)
-    last_calibrating_t_s: float = -float("inf")
-    last_no_input_s: float = -float("inf")
-    last_estimate: KneeEstimate | None = None
-    heard_s: dict[str, float] = field(default_factory=dict)  # per sensor, its last accepted batch's arrival
-    may_resume: bool = True  # on a kept calibration: at this daemon's first clock only
-    kept: DevicePipeline | None = None  # the pipeline whose calibration is kept
-    offsets: SensorOffsets | None = None  # per sensor clock corrections, of the current pipeline
-    resyncing: set[str] = field(default_factory=set)  # after drops or a silence: not yet heard again
-    last_heard_s: float = -float("inf")  # any accepted batch's arrival
-    dropped_seen: int = 0  # of the inbox's drops for this device
-    logged_s: dict[str, float] = field(default_factory=dict)
-
-    def start_protocol(self, segments: tuple[str, ...]) -> None:
-        """No pipeline until the sensors agree on a clock again, then a new calibration protocol,
-        never the kept calibration (the wearer asked for a new one, or moved during it)."""
-        self.pipeline, self.last_estimate, self.may_resume = None, None, False
-        self.clock = SensorClockWatch(segments, START_SPAN_S)
-
-    def state(self, quiet: bool) -> str:
-        """``no_input``, ``calibrating``, or the status of the latest estimate (``estimating`` before one)."""
-        if self.pipeline is None or quiet:
-            return "no_input"
-        if self.pipeline.front.calibration is None:
-            return "calibrating"
-        return "estimating" if self.last_estimate is None else self.last_estimate.status
 
 
 class Daemon:
@@ -123,80 +115,196 @@ class Daemon:
         self.thigh_estimator = ThighEstimator(thigh) if thigh else None
         self.devices: dict[str, DeviceState] = {}
         self._lock = threading.Lock()  # the worker's state, against status queries
-        self.counters: Counter[str] = Counter()  # of messages no device may own
-        self._logged_s: dict[str, float] = {}  # when each of those reasons was last logged
+        self.counters: Counter[str] = Counter()  # the worker's counts of messages no device may own
+        self.traffic = TrafficCounters()  # the Zenoh callbacks' counts
+        self._calibrate_limit = CalibrateRateLimit(settings.calibrate_min_interval_s)
+        self._log_lock = threading.Lock()  # rate-limited logging, from the callbacks and the worker
+        self._logged_s: dict[str, float] = {}  # when each of the daemon's own reasons was last logged
         # with magnetometers only: without, each filter's heading starts anywhere
         self.store = (CalibrationStore(settings.state_dir, settings.sensors, settings.calibration_max_age_s)
                       if settings.state_dir and settings.use_mag else None)  # fmt: skip
-        self._inbox = Inbox(settings.max_queued_messages, settings.max_queue_age_s)
+        self._inbox = Inbox(settings.max_queued_messages, settings.max_queue_age_s, known=self.devices.__contains__)
+        self._stalls = StallWatch(min_gap_s=min(STALL_GAP_S, settings.max_queue_age_s))
         self.worker_priority = 0  # the real-time priority the worker runs at (0: none)
         self._worker = threading.Thread(target=self._work, name="kneestream-worker", daemon=True)
         self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config)
+        self.zid = str(self.session.info.zid())
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self.other_daemons: dict[str, set[str]] = {}  # per device: other daemons serving it (their Zenoh ids)
         if not self.any_device:
             for name in settings.served:
-                self._device(name)
-        keys = ["*"] if self.any_device else settings.served
+                self._add_device(name)
         self._entities: list = []
-        for key in keys:
+        for key in ["*"] if self.any_device else settings.served:
+            served = None if key == "*" else key
             self._entities += [
                 self.session.declare_subscriber(f"kneestream/{key}/imu/**", self._on_sample),
-                self.session.declare_queryable(f"kneestream/{key}/status", self._on_status),
-                self.session.declare_queryable(f"kneestream/{key}/calibrate", self._on_calibrate),
-            ]
-            if key != "*":
-                self._entities.append(self.session.liveliness().declare_token(f"kneestream/{key}/alive"))
+                self.session.declare_queryable(f"kneestream/{key}/status",
+                                               lambda q, served=served: self._answer(q, self._on_status, served)),
+                self.session.declare_queryable(f"kneestream/{key}/calibrate",
+                                               lambda q, served=served: self._answer(q, self._on_calibrate, served)),
+                # a readiness sign for replays and controllers; "*" stands for any device
+                self.session.liveliness().declare_token(f"kneestream/{key}/alive"),
+                # and this daemon's own, by which two daemons serving one device see each other
+                self.session.liveliness().declare_token(f"kneestream/{key}/daemon/{self.zid}"),
+                self.session.liveliness().declare_subscriber(f"kneestream/{key}/daemon/*", self._on_daemon,
+                                                             history=True),
+            ]  # fmt: skip
         self._worker.start()
         started = {"event": "serving", "devices": settings.served, "sensors": settings.sensors,
                    "mode": settings.mode, "listen": settings.listen, "connect": settings.connect}  # fmt: skip
         log.info(json.dumps(started))
 
-    # --- Zenoh's threads: queue and answer, nothing else -----------------------------------------
+    # --- Zenoh's threads: count, refuse what no device may own, queue, answer ----------------------
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        received_s = time.perf_counter()
-        _, device, _, segment = str(sample.key_expr).split("/", 3)  # kneestream/<device>/imu/<segment>
-        if len(sample.payload) > self.settings.max_payload_bytes:
-            self._inbox.put(Inbound("oversized", device, segment, b"", received_s))
-        else:
+        try:
+            received_s = time.perf_counter()
+            self.traffic.count(None, "received")
+            key = str(sample.key_expr)
+            parsed = parse_imu_key(key)
+            if parsed is None:  # kneestream/k1/imu, a put on kneestream/**: no sensor's
+                self._refuse(None, "bad_key", f"{key[:80]!r} is no kneestream/<device>/imu/<segment> key")
+                return
+            device, segment = parsed
+            if device not in self.devices:  # only with "*": a device not (yet) served
+                if not is_device_name(device):
+                    self._refuse(None, "bad_device_name", f"{device[:80]!r}: letters, digits, _ and -, up to 64")
+                    return
+                if len(self.devices) >= self.settings.max_devices:
+                    self._refuse(None, "unknown_device", self._no_slot(device))
+                    return
+            if len(sample.payload) > self.settings.max_payload_bytes:  # not even read
+                owner = device if device in self.devices else None
+                self._refuse(owner, "oversized", f"over {self.settings.max_payload_bytes} bytes")
+                return
             self._inbox.put(Inbound("imu", device, segment, sample.payload.to_bytes(), received_s))
+        except Exception:  # a defect: counted and logged, and Zenoh's thread goes on
+            self._internal_error(None)
 
-    def _on_status(self, query: zenoh.Query) -> None:
-        device = str(query.key_expr).split("/")[1]
-        query.reply(f"kneestream/{device}/status", json.dumps(self.status(device)))
+    def _no_slot(self, device: str) -> str:
+        return f"{device!r}: every one of {self.settings.max_devices} device slots is taken"
 
-    def _on_calibrate(self, query: zenoh.Query) -> None:
-        """A new calibration from the next still T-pose: the protocol restarts at the next message."""
-        device = str(query.key_expr).split("/")[1]
-        self._inbox.put(Inbound("calibrate", device, "", b"", time.perf_counter()))  # in order with the samples
-        query.reply(f"kneestream/{device}/calibrate", json.dumps({"v": 1, "calibration": "restarting"}))
+    def _refuse(self, device: str | None, reason: str, detail: str) -> None:
+        """A message refused on arrival (Zenoh's threads), counted on its device or the daemon's."""
+        self.traffic.count(device, f"rejected_{reason}")
+        self._log_rejection(device, reason, detail, self._logged_s)
+
+    def _answer(self, query: zenoh.Query, handler: QueryHandler, served: str | None) -> None:
+        try:
+            handler(query, served)
+        except Exception:
+            self._internal_error(None)
+
+    def _on_status(self, query: zenoh.Query, served: str | None) -> None:
+        """A status query on an exact key answers for that device; a wildcard query (discovery:
+        ``kneestream/*/status``, ``kneestream/**``) for every real device it covers, and only them."""
+        key = str(query.key_expr)
+        self.traffic.count(None, "queries_status")
+        if not is_wildcard(key):
+            name = device_of(key, "status")
+            if name is not None and (served is None or name == served):
+                query.reply(key, json.dumps(self.status(name)))
+            return
+        names = [served] if served is not None else list(self.devices)
+        for name in names:
+            if matches(f"kneestream/{name}/status", key):
+                query.reply(f"kneestream/{name}/status", json.dumps(self.status(name)))
+
+    def _on_calibrate(self, query: zenoh.Query, served: str | None) -> None:
+        """A new calibration from the next still T-pose, on an explicit request on the exact key
+        only (``?request=calibrate`` or the payload ``{"v": 1, "request": "calibrate"}``), at most
+        once per ``calibrate_min_interval_s``: the protocol restarts at the next message."""
+        key = str(query.key_expr)
+        name = device_of(key, "calibrate")
+        if name is None or (served is not None and name != served):
+            self.traffic.count(None, "calibrate_refused_wildcard")  # a discovery query: no effect, no answer
+            return
+        if name not in self.devices:
+            self.traffic.count(None, "calibrate_refused_unknown_device")
+            query.reply_err(json.dumps({"v": 1, "calibration": "refused", "reason": "unknown_device"}))
+            return
+        payload = query.payload.to_bytes() if query.payload is not None else None
+        reason = calibrate_request_error(str(query.parameters), payload)
+        if reason is None and not self._calibrate_limit.allow(name, time.perf_counter()):
+            reason = "rate_limited"
+        if reason is not None:
+            self.traffic.count(name, f"calibrate_refused_{reason}")
+            query.reply_err(json.dumps({"v": 1, "calibration": "refused", "reason": reason}))
+            return
+        self._inbox.put(Inbound("calibrate", name, "", b"", time.perf_counter()))  # in order with the samples
+        query.reply(key, json.dumps({"v": 1, "calibration": "restarting"}))
+
+    def _on_daemon(self, sample: zenoh.Sample) -> None:
+        """Another daemon's token on a device this one serves: both say so in their status."""
+        try:
+            _, device, _, zid = str(sample.key_expr).split("/", 3)
+            if zid == self.zid:
+                return
+            with self._lock:
+                others = self.other_daemons.setdefault(device, set())
+                if sample.kind == zenoh.SampleKind.PUT:
+                    others.add(zid)
+                else:
+                    others.discard(zid)
+            if sample.kind == zenoh.SampleKind.PUT:
+                log.warning(json.dumps({"event": "duplicate_daemon", "device": device, "other": zid,
+                                        "this": self.zid}))  # fmt: skip
+        except Exception:
+            self._internal_error(None)
 
     def status(self, device: str | None = None) -> dict:
         """A device's status (the first served by default); a device not (yet) seen has no input."""
+        now = time.perf_counter()
         with self._lock:  # the worker changes what is read here
             name = device or next(iter(self.devices), self.settings.served[0])
             state = self.devices.get(name)
-            counters = dict(state.counters) if state else {}
-            device_state = state.state(self._quiet(name)) if state else "no_input"
-            skipped = state.pipeline.frames_skipped if state and state.pipeline else 0
+            counters = Counter(state.counters) if state else Counter()
+            timeout_s = self.settings.input_timeout_s
+            device_state = state.state(self.preset.segments, now, timeout_s) if state else "no_input"
+            pipeline = state.pipeline if state else None
+            skipped = counters["frames_skipped_late"] + (pipeline.frames_skipped if pipeline else 0)
+            held = state.clock.n_batches if state and state.pipeline is None else 0
+            others = sorted(self.other_daemons.get(name, set()) | self.other_daemons.get("*", set()))
+            daemon_counts = self.counters + Counter(self.traffic.of(None))
+        counters.update(self.traffic.of(name) if state else {})
         if dropped := self._inbox.dropped_of(name):
-            counters["dropped_overload"] = counters.get("dropped_overload", 0) + dropped
-        return {
+            counters["dropped_overload"] += dropped
+        if held:
+            counters["held_off_clock"] = held
+        status = {
             "v": 1, "device": name, "sensors": self.settings.sensors, "state": device_state,
-            "counters": counters, "queued": len(self._inbox), "model": self.model.config.as_dict(),
+            "counters": dict(counters), "queued": len(self._inbox), "model": self.model.config.as_dict(),
             "thigh": self.thigh is not None, "variance_calibrated": self.calibrations is not None,
             "frames_skipped": skipped, "worker_priority": self.worker_priority,
+            "daemon": {"zid": self.zid, "other_daemons": others,
+                       "counters": dict(daemon_counts),
+                       "devices": {"used": len(self.devices), "max": self.settings.max_devices}},
         }  # fmt: skip
+        if others:
+            status["warning"] = f"{len(others)} other daemon(s) serve this device: estimates come from each"
+        return status
 
     # --- the worker --------------------------------------------------------------------------------
 
-    def _device(self, name: str) -> DeviceState | None:
-        if name not in self.devices:
-            if len(self.devices) >= self.settings.max_devices or not _is_device_name(name):
-                return None
-            self.devices[name] = DeviceState(name, SensorClockWatch(self.preset.segments, START_SPAN_S))
-            self._publishers[name] = self.session.declare_publisher(f"kneestream/{name}/knee/estimate")
-        return self.devices[name]
+    def _add_device(self, name: str) -> DeviceState:
+        rate_hz = self.settings.imu_rate_hz
+        device = DeviceState(name, SensorClockWatch(self.preset.segments, START_SPAN_S, rate_hz), SampleTiming(rate_hz))
+        self.traffic.add_device(name)
+        self._publishers[name] = self.session.declare_publisher(f"kneestream/{name}/knee/estimate")
+        self.devices[name] = device
+        return device
+
+    def _release_device(self, name: str) -> None:
+        """A device of "*" silent for ``device_release_s``: its slot, publisher and state go; its
+        counts stay in the daemon's totals."""
+        device = self.devices.pop(name)
+        self.counters.update(device.counters)
+        self.traffic.release_device(name)
+        self._inbox.release(name)
+        self._calibrate_limit.forget(name)
+        self._publishers.pop(name).undeclare()
+        log.info(json.dumps({"event": "device_released", "device": name}))
 
     def _stale(self, name: str) -> None:
         if (device := self.devices.get(name)) is not None:
@@ -204,15 +312,18 @@ class Daemon:
         else:
             self.counters["dropped_overload"] += 1
 
-    def _reject(self, device: DeviceState | None, reason: str, detail: str) -> None:
-        counters = device.counters if device else self.counters
-        counters[f"rejected_{reason}"] += 1
-        logged = device.logged_s if device else self._logged_s
+    def _log_rejection(self, device: str | None, reason: str, detail: str, logged: dict[str, float]) -> None:
         now = time.monotonic()
-        if now - logged.get(reason, -LOG_EVERY_S) >= LOG_EVERY_S:  # a flood must not flood the log
+        with self._log_lock:
+            if now - logged.get(reason, -LOG_EVERY_S) < LOG_EVERY_S:  # a flood must not flood the log
+                return
             logged[reason] = now
-            name = device.name if device else None
-            log.warning(json.dumps({"event": "rejected", "device": name, "reason": reason, "detail": detail[:200]}))
+        log.warning(json.dumps({"event": "rejected", "device": device, "reason": reason, "detail": detail[:200]}))
+
+    def _reject(self, device: DeviceState | None, reason: str, detail: str) -> None:
+        (device.counters if device else self.counters)[f"rejected_{reason}"] += 1
+        logged = device.logged_s if device else self._logged_s
+        self._log_rejection(device.name if device else None, reason, detail, logged)
 
     def _work(self) -> None:
         # Both models run in ONNX Runtime, but torch's thread count is per OpenMP thread: should a
@@ -224,6 +335,7 @@ class Daemon:
             pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
             for item in self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS):
                 with self._lock:  # per message: a status query waits for one at most
+                    self._after_stalls()
                     if time.perf_counter() - item.received_s > self.settings.max_queue_age_s:
                         self._stale(item.device)  # it waited in this pass: as in the inbox, dropped
                         continue
@@ -236,7 +348,11 @@ class Daemon:
             except Exception:
                 self._internal_error(None)
             with self._lock:
-                self._watch_inputs()
+                try:
+                    self._after_stalls()
+                    self._watch_inputs()
+                except Exception:
+                    self._internal_error(None)
 
     def _raise_priority(self, priority: int) -> None:
         """This thread (the worker) on the real-time scheduler, where the system allows it."""
@@ -248,43 +364,67 @@ class Daemon:
         self.worker_priority = priority
 
     def _internal_error(self, name: str | None) -> None:
-        """An exception no input should cause: the worker must not die of it (a dead worker serves
-        nothing while Zenoh goes on queueing), so it is counted, logged with its traceback (at most
-        once a second), and the next message is served."""
+        """An exception no input should cause: the worker (or a Zenoh callback) must not die of it
+        (a dead worker serves nothing while Zenoh goes on queueing), so it is counted, logged with
+        its traceback (at most once a second), and the next message is served."""
         device = self.devices.get(name) if name else None
-        (device.counters if device else self.counters)["internal_errors"] += 1
+        if device is not None:
+            device.counters["internal_errors"] += 1
+        else:
+            self.traffic.count(None, "internal_errors")
         now = time.monotonic()
-        if now - self._logged_s.get("internal_error", -LOG_EVERY_S) >= LOG_EVERY_S:
+        with self._log_lock:
+            if now - self._logged_s.get("internal_error", -LOG_EVERY_S) < LOG_EVERY_S:
+                return
             self._logged_s["internal_error"] = now
-            log.exception(json.dumps({"event": "internal_error", "device": name}))
+        log.exception(json.dumps({"event": "internal_error", "device": name}))
+
+    def _after_stalls(self) -> None:
+        """After the daemon stood still, each device's frames older than ``max_queue_age_s`` by its
+        own clock are late: skipped and counted, never published (``service.stall``)."""
+        for stalled_from_s, resumed_s in self._stalls.take():
+            for device in self.devices.values():
+                late = device.flow.late_before_s(stalled_from_s, resumed_s, self.settings.max_queue_age_s)
+                device.late_before_t_s = max(device.late_before_t_s, late)
+            log.warning(json.dumps({"event": "stalled", "seconds": round(resumed_s - stalled_from_s, 3)}))
 
     def _accept(self, item: Inbound) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:
-        device = self._device(item.device)
-        if device is None:
-            detail = f"{item.device!r}: no device name, or beyond {self.settings.max_devices} devices"
-            self._reject(None, "unknown_device", detail)
-            return []
+        device = self.devices.get(item.device)
         if item.kind == "calibrate":
-            device.start_protocol(self.preset.segments)
-            device.counters["calibrations_requested"] += 1
-            return []
-        if item.kind == "oversized":
-            self._reject(device, "oversized", f"over {self.settings.max_payload_bytes} bytes")
+            if device is not None:
+                device.start_protocol(self.preset.segments, self.settings.imu_rate_hz, START_SPAN_S)
+                device.counters["calibrations_requested"] += 1
             return []
         if item.segment not in SEGMENTS:
             self._reject(device, "unknown_segment", f"{item.segment!r} is no body segment")
             return []
         if item.segment not in self.preset.segments:
-            device.counters["ignored_unused_segment"] += 1  # a sensor this preset does without
+            # a sensor the preset does without
+            (device.counters if device else self.counters)["ignored_unused_segment"] += 1
             return []
         try:
             batch = parse_imu_batch(item.payload)
         except ValueError as error:
             self._reject(device, str(error).split(":", 1)[0], str(error))
             return []
+        if device is None:  # "*": a slot is taken by a valid batch of a sensor the preset uses, no less
+            if len(self.devices) >= self.settings.max_devices:
+                self._reject(None, "unknown_device", self._no_slot(item.device))
+                return []
+            device = self._add_device(item.device)
+        if (wrong := device.timing.check(item.segment, batch.t)) is not None:
+            self._reject(device, "wrong_rate", f"{item.segment}: {wrong}")
+            if item.segment not in device.wrong_rate_warned:  # once per sensor: the cause, in plain words
+                device.wrong_rate_warned.add(item.segment)
+                log.warning(json.dumps({"event": "wrong_rate", "device": device.name, "sensor": item.segment,
+                                        "detail": wrong, "imu_rate_hz": self.settings.imu_rate_hz,
+                                        "note": "no resampling: set imu_rate_hz to the suit's rate"}))  # fmt: skip
+            return []
         if device.pipeline is None:  # no clock yet: what the sensors do not agree on is dropped
             watch, discarded = device.clock, device.clock.discarded
-            batches = watch.offer(item.segment, batch)
+            device.timing.accepted(item.segment, batch.t)
+            device.last_offered_s = item.received_s
+            batches = watch.offer(item.segment, batch, item.received_s)
             if watch.discarded > discarded:
                 device.counters["rejected_off_clock"] += watch.discarded - discarded
             return self._on_new_clock(device, batches, item.received_s)
@@ -295,10 +435,28 @@ class Daemon:
             if reason == "out_of_order":
                 device.offsets.went_back.add(item.segment)  # type: ignore[union-attr]
             self._observe_lead(device, item.segment, batch)
-            return self._on_new_clock(device, device.clock.offer(item.segment, batch), item.received_s)
+            agreed = device.clock.offer(item.segment, batch, item.received_s)
+            return self._on_new_clock(device, agreed, item.received_s) if self._may_restart(device, agreed) else []
         if item.segment in device.offsets.went_back:  # type: ignore[union-attr]
             self._observe_lead(device, item.segment, batch)  # behind after going back: watched on
         return self._advance(device, item.segment, batch, item.received_s)
+
+    def _may_restart(self, device: DeviceState, agreed: list[tuple[str, ImuBatch]] | None) -> bool:
+        """Whether a new clock that most sensors agree on (``device.clock``: for ``RESTART_SPAN_S`` of
+        wall time, samples enough for the rate) may replace the running one, discarding its
+        calibration: only when the running clock has lost its majority (a hub or replay restarted
+        stops sending on the old clock). Forged batches beside a walking wearer never restart it."""
+        if agreed is None:
+            return False
+        since_s = time.perf_counter() - RESTART_SPAN_S
+        still = sorted(s for s, heard_s in device.heard_s.items() if heard_s >= since_s)
+        evidence = {"device": device.name, "new_clock": device.clock.evidence, "old_clock_sensors_heard": still}
+        if len(still) >= device.clock.quorum:
+            device.counters["clock_restarts_refused"] += 1
+            log.warning(json.dumps({"event": "clock_restart_refused", **evidence}))
+            return False
+        log.warning(json.dumps({"event": "clock_restart", **evidence}))
+        return True
 
     def _check_resync(self, device: DeviceState, received_s: float) -> None:
         """After messages dropped or a silence of the device, every sensor's next batch is taken as
@@ -338,7 +496,6 @@ class Daemon:
         if device.pipeline is not None:  # batches refused on the old clock start the new one
             device.counters["clock_restarts"] += 1
             device.counters["reused_after_clock_restart"] += len(batches)
-            log.warning(json.dumps({"event": "clock_restart", "device": device.name, "t": batches[0][1].t[0]}))
         config = self.settings
         # The protocol's clock: the first sample's time on the sample grid (jitter aside, every
         # sensor's first sample then falls on the same instant).
@@ -356,9 +513,12 @@ class Daemon:
             start, self.model, self.thigh_estimator, self.estimator, self.calibrations, kept
         )
         device.kept = device.pipeline if kept is not None else None
-        device.last_estimate, device.heard_s, device.last_calibrating_t_s = None, {}, -float("inf")
+        device.last_estimate, device.heard_s, device.last_calibrating_t_s = None, {}, -math.inf
         device.offsets, device.resyncing = SensorOffsets(config.imu_rate_hz), set()
-        device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S)
+        device.flow.points.clear()
+        device.late_before_t_s = -math.inf
+        # A running device moves to another clock only on wall-time evidence (``_may_restart``).
+        device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S, config.imu_rate_hz, RESTART_SPAN_S)
         pending = []
         for segment, batch in batches:
             pending += self._advance(device, segment, batch, received_s)
@@ -372,13 +532,16 @@ class Daemon:
             frames = pipeline.advance(segment, batch, received_s)
         except CalibrationError as error:  # a ValueError too: first
             self._reject(device, "calibration_refused", str(error))
-            device.start_protocol(self.preset.segments)  # again, with the next messages
+            # again, with the next messages
+            device.start_protocol(self.preset.segments, self.settings.imu_rate_hz, START_SPAN_S)
             return []
         except ValueError as error:
             self._reject(device, str(error).split(":", 1)[0], str(error))
             return []
         device.counters["accepted"] += 1
         device.heard_s[segment] = device.last_heard_s = received_s
+        device.timing.accepted(segment, batch.t)
+        device.flow.add(received_s, batch.t[-1])
         device.resyncing.discard(segment)
         if self.store and pipeline.front.calibration is not None and device.kept is not pipeline:
             self.store.save(device.name, pipeline.front.calibration)
@@ -397,15 +560,25 @@ class Daemon:
         thigh_windows = [frame.thigh_window for _, _, frame in pending if frame.thigh_window is not None]
         thighs = iter(self.thigh_estimator.estimate_windows(np.stack(thigh_windows))
                       if self.thigh_estimator and thigh_windows else ())  # fmt: skip
+        timeout_s, max_age_s = self.settings.input_timeout_s, self.settings.max_queue_age_s
         for k, (device, pipeline, frame) in enumerate(pending):
             aepm = samples.get(k)
             thigh = None if frame.thigh_window is None else RawEstimate(*next(thighs))
             with self._lock:
+                self._after_stalls()
+                if time.perf_counter() - frame.received_s > max_age_s or frame.t_s < device.late_before_t_s:
+                    device.counters["frames_skipped_late"] += 1  # late is wrong: never published, even as ok
+                    continue
                 estimate = pipeline.finish(frame, aepm, thigh, following.get(k))
                 if estimate is None or pipeline is not device.pipeline:
                     continue
+                if estimate.status == "ok" and not device.all_heard_since(
+                    self.preset.segments, frame.received_s - timeout_s
+                ):
+                    estimate = estimate.model_copy(update={"status": "degraded"})  # a sensor not heard of late
+                    device.counters["downgraded_stale_sensor"] += 1
                 device.counters["published"] += 1
-                device.last_estimate = estimate
+                device.last_estimate, device.last_published_t_s, device.announced = estimate, estimate.t, True
             self._publishers[device.name].put(estimate.model_dump_json())
         self._prepare_prefixes(list({id(p): p for _, p, _ in pending}.values()))
 
@@ -416,29 +589,41 @@ class Daemon:
                 pipeline.set_prefix(prefix)
 
     def _watch_inputs(self) -> None:
-        """``no_input`` for a device that was estimating and has gone quiet (wall time)."""
+        """Heartbeats at 10 Hz (wall time) for a device that has published before: ``no_input`` while
+        nothing of it is accepted, ``calibrating`` while it waits for its sensors' clock (after a
+        calibration was asked for); and with "*", the slots of devices silent for ``device_release_s``."""
         now = time.perf_counter()
-        for device in self.devices.values():
-            last = device.last_estimate
-            if last is None or not self._quiet(device.name):
+        timeout_s = self.settings.input_timeout_s
+        for device in list(self.devices.values()):
+            if self.any_device and now - device.active_s() > self.settings.device_release_s:
+                self._release_device(device.name)
                 continue
-            if now - device.last_no_input_s >= NO_INPUT_EVERY_S:
-                device.last_no_input_s = now
-                message = KneeEstimate(t=last.t, angle_deg=last.angle_deg, var_deg2=MEANINGLESS_VAR_DEG2, aepm=None,
-                                       thigh=None, status="no_input", latency_ms=0.0)  # fmt: skip
-                self._publishers[device.name].put(message.model_dump_json())
-                device.counters["published_no_input"] += 1
-                if last.status != "no_input":
-                    device.last_estimate = message
+            if not device.announced:
+                continue
+            last = device.last_estimate
+            if device.quiet(now, timeout_s):
+                if now - device.last_no_input_s >= NO_INPUT_EVERY_S:
+                    device.last_no_input_s = now
+                    t_s, angle_deg = (last.t, last.angle_deg) if last else (device.last_published_t_s, 0.0)
+                    self._heartbeat(device, "no_input", t_s, angle_deg)
+                    device.counters["published_no_input"] += 1
+            elif device.pipeline is None and now - device.last_calibrating_s >= CALIBRATING_EVERY_S:
+                device.last_calibrating_s = now
+                self._heartbeat(device, "calibrating", device.last_published_t_s, 0.0)
+                device.counters["published_calibrating"] += 1
 
-    def _quiet(self, device: str) -> bool:
-        """Whether nothing has arrived for the device (or been queued) for ``input_timeout_s``."""
-        return time.perf_counter() - self._inbox.last_arrival_s(device) > self.settings.input_timeout_s
+    def _heartbeat(self, device: DeviceState, status: str, t_s: float, angle_deg: float) -> None:
+        message = KneeEstimate(t=t_s, angle_deg=angle_deg, var_deg2=MEANINGLESS_VAR_DEG2, aepm=None, thigh=None,
+                               status=status, latency_ms=0.0)  # fmt: skip
+        self._publishers[device.name].put(message.model_dump_json())
+        if status == "no_input" and device.last_estimate is not None:
+            device.last_estimate = message
 
     def _publish_calibrating(self, device: DeviceState, t_s: float, received_s: float) -> None:
         if t_s - device.last_calibrating_t_s < CALIBRATING_EVERY_S:
             return
         device.last_calibrating_t_s = t_s
+        device.last_calibrating_s, device.last_published_t_s, device.announced = time.perf_counter(), t_s, True
         message = KneeEstimate(t=t_s, angle_deg=0.0, var_deg2=MEANINGLESS_VAR_DEG2, aepm=None, thigh=None,
                                status="calibrating", latency_ms=(time.perf_counter() - received_s) * 1e3)  # fmt: skip
         self._publishers[device.name].put(message.model_dump_json())
@@ -447,20 +632,22 @@ class Daemon:
         """Finish the queued messages, then undeclare everything and close the session."""
         self._inbox.close()
         self._worker.join(timeout=5.0)
+        self._stalls.close()
         for entity in (*self._entities, *self._publishers.values()):
             entity.undeclare()
         self.session.close()
         log.info(json.dumps({"event": "stopped", "counters": self.all_counters()}))
 
     def all_counters(self) -> dict[str, int]:
-        """Every device's counters and the daemon's own, summed."""
+        """Every device's counters and the daemon's own (the worker's and the callbacks'), summed;
+        with ``queued`` and ``held_off_clock``, what waits: ``service.traffic.messages_accounted``."""
         with self._lock:
             total = Counter(self.counters)
             for device in self.devices.values():
                 total.update(device.counters)
+                if device.pipeline is None:
+                    total["held_off_clock"] += device.clock.n_batches
+        total.update(self.traffic.total())
         total["dropped_overload"] += sum(self._inbox.dropped.values())
+        total["queued"] += len(self._inbox)
         return {k: v for k, v in total.items() if v}
-
-
-def _is_device_name(name: str) -> bool:
-    return re.fullmatch(DEVICE_NAME, name) is not None

@@ -3,18 +3,20 @@
 Under a load the worker cannot keep up with, the oldest messages are dropped first (the newest
 are what a control loop needs) and counted per device: beyond ``max_messages`` waiting, and any
 that has waited longer than ``max_age_s``, so that memory and the age of what is processed stay
-bounded whatever arrives.
+bounded whatever arrives. Drops are counted per device only for the devices ``known`` says are
+served (the rest on ``""``): memory does not grow with the names that arrive.
 """
 
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
 class Inbound:
-    kind: str  # "imu", "oversized" (counted, payload dropped on arrival) or "calibrate"
+    kind: str  # "imu" or "calibrate"
     device: str
     segment: str  # the key after ``imu/`` ("" for a calibration request)
     payload: bytes
@@ -22,21 +24,28 @@ class Inbound:
 
 
 class Inbox:
-    def __init__(self, max_messages: int, max_age_s: float = float("inf")) -> None:
+    def __init__(self, max_messages: int, max_age_s: float = float("inf"),
+                 known: Callable[[str], bool] = lambda device: True) -> None:  # fmt: skip
         self._items: deque[Inbound] = deque()
-        self._max, self._max_age_s = max_messages, max_age_s
+        self._max, self._max_age_s, self._known = max_messages, max_age_s, known
         self._ready = threading.Condition()
         self._closed = False
-        self.dropped: Counter[str] = Counter()  # per device
-        self._arrived_s: dict[str, float] = {}  # per device, its latest message's arrival
+        self.dropped: Counter[str] = Counter()  # per known device ("" for the rest)
 
     def put(self, item: Inbound) -> None:
         with self._ready:
             if len(self._items) >= self._max:
-                self.dropped[self._items.popleft().device] += 1
+                self._drop(self._items.popleft())
             self._items.append(item)
-            self._arrived_s[item.device] = item.received_s
             self._ready.notify()
+
+    def _drop(self, item: Inbound) -> None:
+        self.dropped[item.device if self._known(item.device) else ""] += 1
+
+    def release(self, device: str) -> None:
+        """A device no longer served: its drops go on the rest's count, so that totals add up."""
+        with self._ready:
+            self.dropped[""] += self.dropped.pop(device, 0)
 
     def take(self, timeout_s: float, max_items: int) -> list[Inbound]:
         """Up to ``max_items`` waiting messages, oldest first, waiting at most ``timeout_s`` for one."""
@@ -45,7 +54,7 @@ class Inbox:
                 self._ready.wait(timeout_s)
             oldest_s = time.perf_counter() - self._max_age_s
             while self._items and self._items[0].received_s < oldest_s:
-                self.dropped[self._items.popleft().device] += 1
+                self._drop(self._items.popleft())
             return [self._items.popleft() for _ in range(min(max_items, len(self._items)))]
 
     def close(self) -> None:
@@ -62,10 +71,6 @@ class Inbox:
     def __len__(self) -> int:
         with self._ready:
             return len(self._items)
-
-    def last_arrival_s(self, device: str) -> float:
-        with self._ready:
-            return self._arrived_s.get(device, -float("inf"))
 
     def dropped_of(self, device: str) -> int:
         with self._ready:

@@ -49,16 +49,22 @@ class LoopbackDaemon:
         )
         time.sleep(1.0)  # the peers find each other
 
-    def send(self, messages: list[ReplayMessage]) -> None:
-        """Publish the messages as fast as Zenoh takes them, then wait until the daemon is done:
-        nothing queued, and its counters (but the no_input heartbeat's) still for 0.5 s."""
+    def send(self, messages: list[ReplayMessage], speed: float = 0.0) -> None:
+        """Publish the messages as fast as Zenoh takes them (or at ``speed`` times real time), then
+        wait until the daemon is done: nothing queued, and its counters (but the heartbeats') still
+        for 0.5 s."""
+        started, first_s = time.perf_counter(), messages[0].t_s if messages else 0.0
         for message in messages:
+            if speed > 0 and (delay := started + (message.t_s - first_s) / speed - time.perf_counter()) > 0:
+                time.sleep(delay)
             self.session.put(message.key, message.payload, congestion_control=zenoh.CongestionControl.BLOCK)
         deadline = time.monotonic() + 120
         published, still_since = -1, time.monotonic()  # published: every message and estimate counted
         while time.monotonic() < deadline:
             status = self.daemon.status(self.device)
-            count = sum(v for k, v in status["counters"].items() if k != "published_no_input")
+            count = sum(
+                v for k, v in status["counters"].items() if k not in ("published_no_input", "published_calibrating")
+            )
             if count != published or status["queued"]:
                 published, still_since = count, time.monotonic()
             elif time.monotonic() - still_since >= 0.5 and self.estimates:

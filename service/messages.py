@@ -13,7 +13,7 @@ import math
 from itertools import pairwise
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
 MAX_GYR_RAD_S = 1.01 * math.radians(2000.0)
@@ -31,11 +31,12 @@ _OUT_OF_RANGE = {"gyr": "gyroscope reading beyond 2000 deg/s", "acc": "accelerom
 
 
 class ImuBatch(BaseModel):
-    """``kneestream/<device>/imu/<segment>``: ``kneestream.ImuBatch/1``."""
+    """``kneestream/<device>/imu/<segment>``: ``kneestream.ImuBatch/1``. Strict, as the wire format
+    says: numbers are JSON numbers (``"12.3"`` or ``true`` is no time stamp), ``v`` the integer 1."""
 
     model_config = ConfigDict(extra="ignore", frozen=True)
 
-    v: Literal[1]
+    v: Annotated[StrictInt, Field(ge=1, le=1)]
     t: list[Finite]
     gyr: list[tuple[GyrAxis, GyrAxis, GyrAxis]]
     acc: list[tuple[AccAxis, AccAxis, AccAxis]]
@@ -63,7 +64,7 @@ class ImuBatch(BaseModel):
 def parse_imu_batch(payload: bytes) -> ImuBatch:
     """The batch, or ValueError with a one-line reason (``kind: detail``)."""
     try:
-        return ImuBatch.model_validate_json(payload)
+        return ImuBatch.model_validate_json(payload, strict=True)  # JSON numbers only, as the wire says
     except ValidationError as error:
         first = error.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "message"

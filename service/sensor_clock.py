@@ -7,6 +7,12 @@ that follow each other; once tracks of at least ``quorum`` sensors, each spannin
 end within ``agree_s`` of each other, their clock is the device's: the daemon starts a pipeline on
 it (a new calibration protocol) and feeds it the tracks' batches, so nothing of the new stream is
 lost. Scattered bad time stamps never make such tracks; they are counted and dropped.
+
+A track counts only with a plausible number of samples for the rate (at least
+``MIN_SAMPLE_FRACTION`` of its span's worth: two samples a second apart are no second of a clock)
+and, where ``min_wall_s`` is set, after arriving over that much wall time: a burst of forged
+batches, however dense, agrees on nothing (the daemon sets it for the restart of a running
+device, whose calibration a restart discards).
 """
 
 import math
@@ -18,12 +24,16 @@ from service.messages import ImuBatch
 GAP_S = 0.5  # a batch further than this after a track's end starts a track of its own
 MAX_TRACKS_PER_SENSOR = 3  # the least recently extended goes first: scattered stamps never extend
 MAX_BATCHES_PER_TRACK = 1000
+MIN_SAMPLE_FRACTION = 0.5  # of span x rate: half the samples may be lost, not more
 
 
 @dataclass
 class _Track:
     batches: list[ImuBatch] = field(default_factory=list)
     extended: int = 0  # when it was last extended, in batches offered
+    first_arrival_s: float = 0.0  # wall time (perf_counter) of its first batch's arrival
+    last_arrival_s: float = 0.0
+    n_samples: int = 0
 
     @property
     def first_s(self) -> float:
@@ -40,18 +50,31 @@ class _Track:
     def continues(self, batch: ImuBatch) -> bool:
         return self.last_s < batch.t[0] <= self.last_s + GAP_S
 
+    def plausible(self, min_span_s: float, min_wall_s: float, rate_hz: float) -> bool:
+        """Long enough in sensor time and wall time, with samples enough for the rate."""
+        return (self.span_s >= min_span_s and self.last_arrival_s - self.first_arrival_s >= min_wall_s
+                and self.n_samples >= MIN_SAMPLE_FRACTION * self.span_s * rate_hz)  # fmt: skip
+
+    def evidence(self) -> dict[str, float]:
+        return {"from_s": self.first_s, "to_s": self.last_s, "samples": self.n_samples,
+                "wall_s": round(self.last_arrival_s - self.first_arrival_s, 3)}  # fmt: skip
+
 
 class SensorClockWatch:
-    def __init__(self, segments: tuple[str, ...], min_span_s: float, agree_s: float = 0.5) -> None:
+    def __init__(self, segments: tuple[str, ...], min_span_s: float, rate_hz: float = 100.0,
+                 min_wall_s: float = 0.0, agree_s: float = 0.5) -> None:  # fmt: skip
         self.quorum = math.ceil(len(segments) / 2)
         self.min_span_s, self.agree_s = min_span_s, agree_s
+        self.rate_hz, self.min_wall_s = rate_hz, min_wall_s
+        self.evidence: dict[str, dict[str, float]] = {}  # per sensor, of the tracks last agreed on
         self.tracks: dict[str, list[_Track]] = {s: [] for s in segments}
         self.offered = 0
         self.discarded = 0  # batches dropped: tracks evicted or not agreed on, or beyond a track's length
 
-    def offer(self, segment: str, batch: ImuBatch) -> list[tuple[str, ImuBatch]] | None:
-        """Take a batch that fits no clock; returns, once the sensors agree on a clock, the batches
-        of the agreeing tracks in time order (and forgets every track), else None."""
+    def offer(self, segment: str, batch: ImuBatch, arrival_s: float = 0.0) -> list[tuple[str, ImuBatch]] | None:
+        """Take a batch that fits no clock (``arrival_s``: its arrival, perf_counter); returns, once
+        the sensors agree on a clock, the batches of the agreeing tracks in time order (and forgets
+        every track), else None."""
         self.offered += 1
         tracks = self.tracks[segment]
         track = next((t for t in tracks if t.continues(batch)), None)
@@ -60,16 +83,21 @@ class SensorClockWatch:
                 evicted = min(tracks, key=lambda t: t.extended)
                 tracks.remove(evicted)
                 self.discarded += len(evicted.batches)
-            track = _Track()
+            track = _Track(first_arrival_s=arrival_s)
             tracks.append(track)
         track.batches.append(batch)
         track.extended = self.offered
-        self.discarded += max(len(track.batches) - MAX_BATCHES_PER_TRACK, 0)
-        del track.batches[:-MAX_BATCHES_PER_TRACK]
+        track.last_arrival_s = arrival_s
+        track.n_samples += len(batch.t)
+        if (beyond := len(track.batches) - MAX_BATCHES_PER_TRACK) > 0:
+            self.discarded += beyond
+            track.n_samples -= sum(len(b.t) for b in track.batches[:beyond])
+            del track.batches[:beyond]
         return self._agreed()
 
     def _agreed(self) -> list[tuple[str, ImuBatch]] | None:
-        long = sorted((t.last_s, s) for s, tracks in self.tracks.items() for t in tracks if t.span_s >= self.min_span_s)
+        long = sorted((t.last_s, s) for s, tracks in self.tracks.items() for t in tracks
+                      if t.plausible(self.min_span_s, self.min_wall_s, self.rate_hz))  # fmt: skip
         for i, (end_s, _) in enumerate(long):
             agreeing = {s for last_s, s in long[i:] if last_s <= end_s + self.agree_s}
             if len(agreeing) >= self.quorum:
@@ -79,10 +107,13 @@ class SensorClockWatch:
     def _take(self, from_s: float, to_s: float) -> list[tuple[str, ImuBatch]]:
         """Each sensor's longest track that ends within [from_s, to_s], merged in time order."""
         batches = []
+        self.evidence = {}
         for segment, tracks in self.tracks.items():
             inside = [t for t in tracks if from_s <= t.last_s <= to_s]
             if inside:
-                batches.extend((segment, b) for b in max(inside, key=lambda t: t.span_s).batches)
+                longest = max(inside, key=lambda t: t.span_s)
+                batches.extend((segment, b) for b in longest.batches)
+                self.evidence[segment] = longest.evidence()
         self.discarded += self.n_batches - len(batches)
         self.clear()
         return sorted(batches, key=lambda sb: sb[1].t[-1])

@@ -43,6 +43,12 @@ class ServeSettings(BaseSettings):
     zenoh_config: Path | None = None  # a Zenoh JSON5 file (TLS, access control, ...) beneath these settings
     state_dir: Path | None = None  # where calibrations are kept for a restart to resume on (with use_mag)
     calibration_max_age_s: float = Field(8 * 3600.0, gt=0.0)  # older kept calibrations are not resumed
+    # An accepted calibration request per device per this many seconds at most (a flood of them
+    # would keep the device calibrating for ever).
+    calibrate_min_interval_s: float = Field(5.0, ge=0.0, le=3600.0)
+    # With devices = ["*"]: a device silent this long gives its slot back (its state and counters
+    # go; the counts stay in the daemon's totals).
+    device_release_s: float = Field(60.0, gt=0.0, le=86_400.0)
 
     @field_validator("devices")
     @classmethod

@@ -59,7 +59,8 @@ def test_a_restarted_replay_moves_the_clock_and_recalibrates(walk, clean):
     bench.send(before)
     time.sleep(0.6)  # silence: the daemon says no_input
     n_before = len(bench.estimates)
-    bench.send(walk["messages"])
+    # A restarted suit streams in time: the new clock must hold for RESTART_SPAN_S of wall time.
+    bench.send(walk["messages"], speed=8.0)
     status = bench.close()
     quiet = [e for e in bench.estimates[:n_before] if e.status == "no_input"]
     # (no_input: the heartbeat, on until the restarted stream is accepted)
@@ -128,7 +129,8 @@ def test_a_restarted_daemon_without_a_kept_calibration_never_says_ok(walk):
     bench.send(after)
     status = bench.close()
     assert status["counters"]["rejected_calibration_refused"] >= 1
-    assert {e.status for e in bench.estimates} == {"calibrating"}
+    # calibrating while it sends, and no_input once it has gone quiet (the heartbeat): never an angle
+    assert {e.status for e in bench.estimates} == {"calibrating", "no_input"}
 
 
 def test_a_restarted_router_loses_the_outage_only(walk, clean):

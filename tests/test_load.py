@@ -4,8 +4,9 @@ import time
 
 import numpy as np
 
-from bench.service_burst import burst, messages_told_of
+from bench.service_burst import burst
 from service.inbox import Inbound, Inbox
+from service.traffic import messages_accounted
 from tests.test_service import _free_port
 
 
@@ -29,7 +30,7 @@ def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_r
     counters = r["status"]["counters"]
     assert r["rate_per_s"] > 5 * 240  # a burst indeed: 240 messages/s is this suit's real time
     assert counters["dropped_overload"] > 0 and counters["accepted"] > 0 and r["queued_max"] <= 2000
-    assert messages_told_of(counters) == r["sent"]  # all told of, each once
+    assert messages_accounted(counters) == r["sent"]  # all told of, each once
     before_mb, peak_mb, _ = r["rss_mb"]
     assert peak_mb - before_mb < 300  # the inbox holds 2000 messages of 1.5 kB
     assert r["status_reply_s"] < 2.0  # the daemon answers while it drowns

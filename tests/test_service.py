@@ -25,6 +25,7 @@ from service.listen import Listener
 from service.messages import KneeEstimate
 from service.replay import publish, replay_messages
 from service.settings import load_settings
+from service.traffic import messages_accounted
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
 
@@ -58,14 +59,11 @@ def replayed(data_root):
     n_imu = sum("/imu/" in m.key for m in messages)
     deadline = time.monotonic() + 60
 
-    def handled() -> int:
-        return sum(v for k, v in daemon.all_counters().items() if not k.startswith("published"))
-
-    while time.monotonic() < deadline and handled() < n_imu:
+    while time.monotonic() < deadline and messages_accounted(daemon.all_counters()) < n_imu:
         time.sleep(0.2)
     time.sleep(3.5)  # and the daemon tells the silence after it
     status = daemon.status()
-    replies = list(replay_session.get("kneestream/e2e/calibrate"))
+    replies = list(replay_session.get("kneestream/e2e/calibrate?request=calibrate"))
     calibrate_reply = replies[0].ok.payload.to_bytes().decode() if replies and replies[0].ok else ""
     time.sleep(0.5)
     status_after = daemon.status()
