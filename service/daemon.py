@@ -300,6 +300,8 @@ class Daemon:
         counts stay in the daemon's totals."""
         device = self.devices.pop(name)
         self.counters.update(device.counters)
+        if device.pipeline is None:  # batches it sent that never agreed on a clock: off it, for good
+            self.counters["rejected_off_clock"] += device.clock.n_batches
         self.traffic.release_device(name)
         self._inbox.release(name)
         self._calibrate_limit.forget(name)

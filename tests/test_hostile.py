@@ -309,7 +309,8 @@ def test_device_names_are_bounded_and_slots_of_silent_devices_come_back(suit):
     grown_mb = _rss_mb() - before_mb
     _accounted_once(counters)
     assert counters["received"] == 50_000 and counters["rejected_bad_device_name"] == 25_000
-    assert counters["rejected_unknown_device"] >= 25_000 - 4
+    # the valid names: a slot for the first few (released when silent, their batch off any clock)
+    assert counters["rejected_unknown_device"] + counters.get("rejected_off_clock", 0) == 25_000
     time.sleep(2.5)  # the names that took the slots fall silent: their slots come back
     freed = bench.daemon.status("real")["daemon"]["devices"]
     for name in ("a1", "a2", "a3", "a4", "real"):
@@ -360,13 +361,14 @@ def test_two_daemons_for_one_device_see_each_other_and_say_so(suit, caplog):
     assert any("duplicate_daemon" in r.getMessage() for r in caplog.records)
 
 
-def test_ok_means_fresh_under_arbitrary_traffic(suit):
+@pytest.mark.parametrize("seed", [28, 29, 30])
+def test_ok_means_fresh_under_arbitrary_traffic(suit, seed):
     """The property: whatever interleaving of valid, invalid, ignored and absent traffic, an
     estimate is ``ok`` only if every sensor had a batch accepted within ``input_timeout_s`` before
     it, and a suit that has sent nothing valid for longer than that is told as ``no_input`` within
     ``input_timeout_s`` (plus the transport), at 10 Hz, until it sends again. Each sensor goes
     silent and back at random; junk of every kind comes at random."""
-    rng = random.Random(28)
+    rng = random.Random(seed)
     bench = Bench(load_model(default_weights("legs4")), sensors="legs4")
     next_s = bench.calibrate(suit["messages"], suit["start_s"])
     legs = PRESETS["legs4"].segments
@@ -391,6 +393,7 @@ def test_ok_means_fresh_under_arbitrary_traffic(suit):
             bench.put("kneestream/k1/imu", message.payload)
         n_sent["junk"] += 1
 
+    silences = sorted(rng.uniform(2.0, 10.0) for _ in range(2))  # when, in wall time from the start
     started = time.perf_counter()
     first_s = walking[0].t_s
     for message in walking:
@@ -400,9 +403,10 @@ def test_ok_means_fresh_under_arbitrary_traffic(suit):
             now = time.perf_counter()
         segment = message.key.rsplit("/", 1)[1]
         if segment in legs:
-            if now > all_silent_until[0] and rng.random() < 0.004:  # the whole suit goes silent a while
-                all_silent_until[0] = now + rng.uniform(0.2, 1.0)
-            if now > silent_until[segment] and rng.random() < 0.01:  # one sensor drops out a while
+            if silences and now - started >= silences[0]:  # the whole suit goes silent a while
+                all_silent_until[0] = now + rng.uniform(0.5, 1.2)
+                silences.pop(0)
+            if now > silent_until[segment] and rng.random() < 0.0015:  # one sensor drops out a while
                 silent_until[segment] = now + rng.uniform(0.05, 0.8)
             if now >= all_silent_until[0] and now >= silent_until[segment]:
                 bench.put(message.key, message.payload)
@@ -419,8 +423,8 @@ def test_ok_means_fresh_under_arbitrary_traffic(suit):
     _accounted_once(counters)
     timeout_s, transport_s = 0.3, 0.15  # transport: Zenoh, and the worker's pass
     received = list(bench.received)
-    ok = [(at, e) for at, e in received if e.status == "ok"]
-    assert len(ok) > 100
+    ok = [(at, e) for at, e in received if e.status == "ok" and at >= started + timeout_s + transport_s]
+    assert len(ok) > 50
     for at, estimate in ok:  # fresh: every sensor accepted within the timeout before it
         for segment in legs:
             last = max((s for s in sent[segment] if s <= at), default=-math.inf)

@@ -3,14 +3,17 @@
 import json
 import logging
 import pickle
+import time
+from pathlib import Path
 
 import pytest
+import zenoh
 
 from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
 from service.daemon import Daemon
 from service.settings import load_settings
-from service.zenoh_session import session_config
+from service.zenoh_session import open_session, session_config
 from tests.test_service import _free_port
 
 SECRET = "correct-horse-battery-staple"
@@ -70,3 +73,39 @@ def test_weights_that_would_run_code_are_refused(tmp_path, load):
     with pytest.raises(ValueError, match="weights file") as error:
         load(path)
     assert "\n" not in str(error.value)
+
+
+ACL_EXAMPLE = Path(__file__).resolve().parents[1] / "docker" / "zenoh-router-acl.json5"
+
+
+def test_the_example_acl_keeps_calibrate_to_the_controller(tmp_path):
+    """The router of docker/zenoh-router-acl.json5, the daemon its client: the controller's
+    calibration request reaches the daemon, a viewer's is refused by the router; both read status."""
+    users = {"kneestream-daemon": "d-pass", "controller": "c-pass", "viewer": "v-pass"}
+    (tmp_path / "users.txt").write_text("".join(f"{u}:{p}\n" for u, p in users.items()))
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    router_file = tmp_path / "router.json5"
+    example = ACL_EXAMPLE.read_text().replace("tcp/127.0.0.1:7447", endpoint)
+    router_file.write_text(example.replace("/etc/kneestream/zenoh-users.txt", str(tmp_path / "users.txt")))
+    for user, password in users.items():
+        credentials = {"transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
+        (tmp_path / f"{user}.json5").write_text(json.dumps(credentials))
+    router = open_session("router", [endpoint], [], router_file)
+    settings = load_settings(device="acl", mode="client", connect=[endpoint],
+                             zenoh_config=tmp_path / "kneestream-daemon.json5")  # fmt: skip
+    daemon = Daemon(settings, load_model(default_weights("full")))
+    answers = {}
+    for user in ("controller", "viewer"):
+        client = open_session("client", [], [endpoint], tmp_path / f"{user}.json5")
+        time.sleep(0.5)
+        calibrate = list(client.get("kneestream/acl/calibrate?request=calibrate", timeout=2.0))
+        status = list(client.get("kneestream/acl/status", timeout=2.0))
+        answers[user] = ([r.ok is not None for r in calibrate], [r.ok is not None for r in status])
+        client.close()
+    with pytest.raises(zenoh.ZError):  # no password, no session: the router authenticates everyone
+        open_session("client", [], [endpoint])
+    counters = daemon.status("acl")["counters"]
+    daemon.close()
+    router.close()
+    assert answers == {"controller": ([True], [True]), "viewer": ([], [True])}
+    assert counters["calibrations_requested"] == 1
