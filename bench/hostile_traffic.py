@@ -43,9 +43,9 @@ PROTOCOL_SPEED = 4.0
 class Serve:
     """``kneestream serve`` as a child process, from ``code`` (a checkout) or this one."""
 
-    def __init__(self, code: Path, *flags: str) -> None:
+    def __init__(self, code: Path, *flags: str, env: dict[str, str] | None = None) -> None:
         self.endpoint = free_endpoint()
-        env = {**os.environ, "PYTHONPATH": str(code)}
+        env = {**os.environ, "PYTHONPATH": str(code), **(env or {})}
         self.process = subprocess.Popen(
             [sys.executable, "-c", "import sys; from service.cli import main; sys.exit(main())", "serve",
              "--listen", self.endpoint, *flags],
@@ -228,23 +228,54 @@ def wrong_rate(code: Path, data_root: Path, rate_hz: float = 200.0) -> dict:
     return figures
 
 
-def device_names(code: Path, data_root: Path, n_names: int = 50_000, length: int = 64) -> dict:
-    """5. ``--devices '*'``: one message each on ``n_names`` names; then a real device."""
+def squeezed_batch(code: Path, data_root: Path) -> dict:
+    """4. One batch of 1,000 samples spread over 9 ms on r_thigh, then 10 s of walking."""
+    messages, start_s, truth = _suit(data_root)
+    serve = Serve(code, "--device", "k1")
+    client = Client(serve)
+    next_s = _calibrated(client, messages, start_s)
+    injected = time.perf_counter()
+    n = 1000
+    client.put("kneestream/k1/imu/r_thigh", json.dumps({"v": 1, "t": [next_s + 0.005 + k * 9e-6 for k in range(n)],
+                                                        "gyr": [[3.0, 0.0, 0.0]] * n, "acc": [[0.0, 0.0, 9.81]] * n,
+                                                        "mag": [[20.0, 0.0, -40.0]] * n}))  # fmt: skip
+    client.stream([m for m in messages if next_s <= m.t_s < next_s + 10.0])
+    time.sleep(0.5)
+    ok = [e for at, e in client.received if at >= injected and e["status"] == "ok" and round(e["t"] * 50) in truth]
+    errors = np.abs([e["angle_deg"] - truth[round(e["t"] * 50)] for e in ok])
+    counters = client.status()[0]["counters"]
+    figures = {"statuses_10_s_after": client.statuses(injected),
+               "ok_rmse_deg": round(float(np.sqrt(np.mean(errors**2))), 2),
+               "ok_max_error_deg": round(float(errors.max()), 1),
+               "rejected_wrong_rate": counters.get("rejected_wrong_rate", 0)}  # fmt: skip
+    client.close()
+    serve.close()
+    return figures
+
+
+def device_names(code: Path, data_root: Path, n_names: int = 50_000, length: int = 2000) -> dict:
+    """5. ``--devices '*'`` (slots given back after 2 s of silence where the daemon can): one message
+    each on 16 valid names (every slot), then on ``n_names`` names of ``length`` characters; 3 s
+    later, a real device."""
     messages, start_s, _ = _suit(data_root)
-    serve = Serve(code, "--devices", "*")
+    serve = Serve(code, "--devices", "*", env={"KNEESTREAM_DEVICE_RELEASE_S": "2"})
     client = Client(serve, "real")
     payload = _batch([1.0])
+    for k in range(16):
+        client.put(f"kneestream/squatter{k}/imu/pelvis", payload)
     before_mb = serve.rss_mb()
     for k in range(n_names):
         client.put(f"kneestream/{str(k).rjust(length, 'n')}/imu/pelvis", payload)
     time.sleep(3.0)
     after_mb = serve.rss_mb()
-    client.stream([m for m in messages if m.t_s < start_s + 1.0], PROTOCOL_SPEED, device="real")
+    client.stream([m for m in messages if m.t_s < start_s + 2.0], PROTOCOL_SPEED, device="real")
     time.sleep(1.0)
     status = client.status()
     figures = {"rss_before_mb": round(before_mb), "rss_after_mb": round(after_mb),
                "real_device_state": status[0]["state"] if status else None,
-               "real_device_estimates": len(client.received)}  # fmt: skip
+               "real_device_estimates": len(client.received),
+               "real_device_counters": status[0]["counters"] if status else None,
+               "daemon": status[0].get("daemon") if status else None}  # fmt: skip
     client.close()
     serve.close()
     return figures
@@ -300,7 +331,9 @@ def stall(code: Path, data_root: Path, stopped_s: float = 3.0) -> dict:
 
 
 SCENARIOS = {"dead_suit_junk": dead_suit_junk, "forged_restart": forged_restart, "queries": queries,
-             "wrong_rate": wrong_rate, "device_names": device_names, "bad_keys": bad_keys, "stall": stall}  # fmt: skip
+             "wrong_rate": wrong_rate, "wrong_rate_50": lambda code, root: wrong_rate(code, root, 50.0),
+             "squeezed_batch": squeezed_batch, "device_names": device_names, "bad_keys": bad_keys,
+             "stall": stall}  # fmt: skip
 
 
 def main() -> None:

@@ -91,6 +91,7 @@ MAX_AHEAD_S = 1.0
 MAX_REPLAY_SPEED = 20.0
 START_SPAN_S = 0.1  # the sensors' agreement that starts a device's clock ...
 RESTART_SPAN_S = 0.5  # ... and that moves a running device to a new one
+ZENOH_HEADROOM_BYTES = 65_536  # Zenoh's limit on a reassembled message: the payload's, plus key and headers
 STALL_GAP_S = 0.25  # a gap between the stall watch's ticks this long: the daemon stood still
 MAX_MESSAGES_PER_PASS = 256  # bounds how long a frame waits for the messages drained with it
 LOG_EVERY_S = 1.0  # at most one log line per rejection reason and device per second
@@ -127,7 +128,8 @@ class Daemon:
         self._stalls = StallWatch(min_gap_s=min(STALL_GAP_S, settings.max_queue_age_s))
         self.worker_priority = 0  # the real-time priority the worker runs at (0: none)
         self._worker = threading.Thread(target=self._work, name="kneestream-worker", daemon=True)
-        self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config)
+        self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config,
+                                    max_message_bytes=settings.max_payload_bytes + ZENOH_HEADROOM_BYTES)  # fmt: skip
         self.zid = str(self.session.info.zid())
         self._publishers: dict[str, zenoh.Publisher] = {}
         self.other_daemons: dict[str, set[str]] = {}  # per device: other daemons serving it (their Zenoh ids)
