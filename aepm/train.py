@@ -336,9 +336,20 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
 def _with_defaults(saved: dict) -> dict:
     """A checkpoint's settings, with those added since it was made at their defaults (which
     reproduce what the code did before them)."""
-    return {**_comparable(TrainSettings()), **saved, "run_dir": ""}
+    return _effective_datasets({**_resumable(TrainSettings()), **saved, "run_dir": ""})
 
 
 def _comparable(settings: TrainSettings) -> dict:
     """The settings that must not change across a resume (the time limit and the folders may)."""
+    return _effective_datasets(_resumable(settings))
+
+
+def _resumable(settings: TrainSettings) -> dict:
     return asdict(replace(settings, max_minutes=0.0, data_root="", run_dir="", threads=0))
+
+
+def _effective_datasets(settings: dict) -> dict:
+    """The folders a run reads, named: an empty setting (every run made before ``datasets``
+    existed) and ``--datasets shipped`` are the same folders, and resume alike."""
+    datasets = settings.get("datasets") or PRESET_DATASETS.get(settings["preset"], ALL_DATASETS)
+    return {**settings, "datasets": list(datasets)}

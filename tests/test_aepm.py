@@ -13,7 +13,7 @@ from aepm.model import AEPM, AEPMConfig, reparameterise
 from aepm.next_frame import NextFrameStep
 from aepm.reference import reference_forward
 from aepm.serving import WindowEstimator
-from aepm.train import TrainSettings, loss_weights, train, window_loss
+from aepm.train import ALL_DATASETS, TrainSettings, _comparable, _with_defaults, loss_weights, train, window_loss
 from aepm.weights import load_model
 from aepm.windows import TokenTrack
 
@@ -374,3 +374,10 @@ def test_a_span_model_serves_a_stream_one_frame_at_a_time():
                                serve.batch(tokens[:, :25]), atol=1e-5)  # fmt: skip
     with pytest.raises(ValueError, match="span model"):
         WindowEstimator(_random_causal_model(11, True)).stream_frames(tokens[:, 24], prefixes)
+
+
+def test_a_run_made_before_the_datasets_setting_resumes_with_datasets_shipped():
+    """A checkpoint's settings from before ``datasets`` existed name no folders: the four shipped."""
+    before = {k: v for k, v in _comparable(TrainSettings(preset="full")).items() if k != "datasets"}
+    assert _with_defaults(before) == _comparable(TrainSettings(preset="full", datasets=ALL_DATASETS))
+    assert _with_defaults(before) != _comparable(TrainSettings(preset="full", datasets=("h36m",)))

@@ -307,6 +307,8 @@ def test_device_names_are_bounded_and_slots_of_silent_devices_come_back(suit):
         bench.put(f"kneestream/{'x' * 1990}{k:010d}/imu/pelvis", payload)  # 2,000 characters: no name
     counters = bench.counters()
     grown_mb = _rss_mb() - before_mb
+    # a replay's wait for its device finds the "*" daemon's token
+    assert any(r.ok is not None for r in bench.session.liveliness().get("kneestream/any-new-device/alive", timeout=2.0))
     _accounted_once(counters)
     assert counters["received"] == 50_000 and counters["rejected_bad_device_name"] == 25_000
     # the valid names: a slot for the first few (released when silent, their batch off any clock)

@@ -35,6 +35,12 @@ def test_a_good_batch_parses_with_or_without_a_magnetometer():
         (_batch(t=[], gyr=[], acc=[], mag=[]), "too_many_samples", "1 to 1000 samples"),
         (_batch(gyr=[[0, 0], [0, 0]]), "invalid", "gyr"),
         (_batch(t="soon"), "invalid", "t"),
+        # strict, as the wire format says: numbers are JSON numbers, v the integer 1
+        (_batch(t=["12.3", "12.31"]), "invalid", "t.0"),
+        (_batch(gyr=[[True, 0, 0], [0, 0, 0]]), "invalid", "gyr.0.0"),
+        (_batch(acc=[["9.8", 0, 0], [0, 0, 9.8]]), "invalid", "acc.0.0"),
+        (_batch(v=True), "invalid", "v"),
+        (_batch(v=1.0), "invalid", "v"),
     ],
 )
 def test_a_bad_batch_is_rejected_with_a_one_line_reason(payload, kind, reason):
