@@ -40,9 +40,9 @@ from imu_pose.datasets import DATASETS
 # command line's ``--datasets`` default for the sensor presets is every folder (DATASETS).
 PRESET_DATASETS = {"paper": ("h36m",)}
 ALL_DATASETS = ("h36m", "cmu_expmap", "cmu_bvh", "bandai1")
-# What the command line trains on without --datasets: every folder but hdm05, whose AMC knee values
-# read 15-40 deg at standing and wrap past 180 in deep squats (tests/test_shared_data.py) until
-# that offset is understood; --datasets all takes it too.
+# What the command line trains on without --datasets: every folder but hdm05, whose AMC files carry
+# knee values of 20-35 deg at standing and past 180 in deep squats (the files' own values, not the
+# reader's: docs/data.md, tests/test_amc_reader.py); --datasets all takes it too.
 DEFAULT_DATASETS = tuple(d for d in DATASETS if d != "hdm05")
 
 

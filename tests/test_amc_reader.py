@@ -210,3 +210,71 @@ def test_inspect_reads_an_amc_with_the_asf_beside_it(data_root, capsys):
     assert main(["inspect", str(data_root / "cmu_amc/02/02_01.amc.xz"), "--format", "amc"]) == 0
     out = capsys.readouterr().out
     assert "format:    amc (rig cmu_asf)" in out and "343 frames" in out
+
+
+# The right leg as CMU's and HDM05's ASFs lay it out (the Vicon model: femur and tibia along the
+# same splayed direction, both frames turned -20 deg about z, the tibia's one dof rx about an axis
+# square to the bone), so that a knee value in an AMC is the knee angle itself.
+VICON_LEG_ASF = ASF.replace("direction 0 -1 0\n     length 10\n     axis 0 0 20 XYZ",
+                            "direction -0.34202 -0.939693 0\n     length 10\n     axis 0 0 -20 XYZ")\
+    .replace("direction 0 -1 0\n     length 9\n     axis 0 0 0 XYZ\n    dof rz rx",
+             "direction -0.34202 -0.939693 0\n     length 9\n     axis 0 0 -20 XYZ\n    dof rx")  # fmt: skip
+
+
+def _knee_angles(motion) -> np.ndarray:
+    positions = motion.global_pose().positions_m
+    thigh = positions[:, 2] - positions[:, 1]
+    shank = positions[:, 3] - positions[:, 2]
+    cosine = np.sum(thigh * shank, axis=1) / np.linalg.norm(thigh, axis=1) / np.linalg.norm(shank, axis=1)
+    return np.degrees(np.arccos(np.clip(cosine, -1, 1)))
+
+
+def test_a_vicon_knee_value_is_the_knee_angle_and_a_twisted_femur_reads_past_180(tmp_path):
+    """The reader adds no knee offset: the bones' angle is the AMC's tibia value. HDM05's standing
+    knees read 20-35 deg because its files say so; a deep squat past 180 deg (HDM05 dg) is the femur
+    turned 180 deg about its own long axis (femur ry 180), the same bone positions as 360 minus it."""
+    frames = [(0, 0), (0, 30), (0, 156), (180, 204)]
+    amc = "#!OML\n:FULLY-SPECIFIED\n:DEGREES\n" + "".join(
+        f"{n}\nroot 0 40 0 0 0 0\nfemur 0 {twist} 0\ntibia {knee}\n" for n, (twist, knee) in enumerate(frames, 1)
+    )
+    motion = read_amc(_pair(tmp_path, VICON_LEG_ASF, amc))
+    np.testing.assert_allclose(_knee_angles(motion), [0, 30, 156, 156], atol=1e-6)
+    positions = motion.global_pose().positions_m
+    np.testing.assert_allclose(positions[3], positions[2], atol=1e-5)  # twisted: same leg, shank turned
+
+
+def test_hdm05_knee_offset_is_in_its_files(data_root):
+    """Evidence for docs/data.md: HDM05's ASFs are CMU's model line for line (units, root, every
+    bone's axis, dof and limits; only calibrated directions and lengths differ), the reader's
+    knee is the file's rtibia value, and the files' own values break the ASF's limits."""
+    import lzma
+
+    from imu_pose.canonical import segment_orientations
+    from imu_pose.presets import knee_flexion_deg
+
+    def layout(path: Path) -> list[list[str]]:
+        """Every line but calibrated directions and lengths, numbers rounded to 0.01."""
+        with lzma.open(path, "rt", encoding="latin1") as text:
+            lines = [line.split("#")[0].replace("(", " ").replace(")", " ").split() for line in text]
+        kept = [w for w in lines if w and w[0] not in ("direction", "length", "id", "name")]
+        rounded = [[f"{round(float(x), 2) + 0.0:.2f}" if x[-1].isdigit() else x for x in w] for w in kept]
+        return [w for w in rounded if w[0] != ":name"]
+
+    def raw(path: Path, bone: str) -> np.ndarray:
+        with lzma.open(path, "rt", encoding="latin1") as text:
+            return np.array([float(w[1]) for w in (line.split() for line in text) if w and w[0] == bone])
+
+    cmu = layout(data_root / "cmu_amc/02/02.asf.xz")
+    for actor in ("bd", "bk", "dg", "mm", "tr"):
+        hdm = layout(data_root / f"hdm05/{actor}/HDM_{actor}.asf.xz")
+        assert hdm == cmu, actor
+    # a throw starts and ends standing still: the file's knee never comes under 20 deg
+    throw = data_root / "hdm05/bd/HDM_bd_throwBasketball_001_120.amc.xz"
+    recording = load_recording(throw, "amc", "hdm05")
+    flexion = knee_flexion_deg(segment_orientations(recording.motion, recording.rig))
+    np.testing.assert_allclose(flexion, raw(throw, "rtibia"), atol=1e-3)
+    assert raw(throw, "rtibia").min() > 25
+    # dg's deep squat: the file's knee reads 204 deg (over the ASF's limit of 170) while its femur
+    # is turned 180 deg about itself
+    squat = raw(data_root / "hdm05/dg/HDM_dg_squat1Reps_026_120.amc.xz", "rtibia")
+    assert squat.max() > 200 and 19 < squat[0] < 20

@@ -9,7 +9,8 @@ from imu_pose.presets import PRESETS, joint_tokens, knee_flexion_deg
 from imu_pose.recording import load_recording
 
 
-# HDM05's AMC knee values read 15-40 deg at standing and pass 180 in deep squats (issue 24): known.
+# HDM05's AMC files carry knee values of 20-35 deg at standing and past 180 in deep squats (issue 24):
+# the offset is in the files (docs/data.md, tests/test_amc_reader.py::test_hdm05_knee_offset_is_in_its_files).
 @pytest.mark.parametrize(
     "dataset",
     [pytest.param(d, marks=pytest.mark.xfail(reason="HDM05 knee offset", strict=True)) if d == "hdm05" else d
