@@ -51,6 +51,14 @@ from imu_pose.calibration import CalibrationError
 from imu_pose.presets import PRESETS
 from imu_pose.segments import SEGMENTS
 from service.calibration_store import CalibrationStore
+from service.clock_agreement import (
+    RESTART_SPAN_S,
+    START_SPAN_S,
+    check_resync,
+    may_restart,
+    observe_lead,
+    off_clock,
+)
 from service.device_state import DeviceState
 from service.inbox import Inbound, Inbox
 from service.messages import ImuBatch, KneeEstimate, parse_imu_batch
@@ -63,7 +71,7 @@ from service.pipeline import (
     prefixes_wanted,
 )
 from service.sample_timing import SampleTiming
-from service.sensor_clock import LEAD_TOLERANCE_S, SensorClockWatch, SensorOffsets
+from service.sensor_clock import SensorClockWatch, SensorOffsets
 from service.settings import ServeSettings
 from service.stall import StallWatch
 from service.traffic import (
@@ -83,14 +91,6 @@ QueryHandler = Callable[[zenoh.Query, str | None], None]  # a query, and the dev
 CALIBRATING_EVERY_S = 0.1  # sensor time between "calibrating" messages
 NO_INPUT_EVERY_S = 0.1  # wall time between "no_input" messages
 MEANINGLESS_VAR_DEG2 = 1.0e4  # the variance of a message whose angle means nothing
-# A batch further ahead of the device's other sensors than MAX_AHEAD_S, plus what their clock can
-# have run since they were last heard at MAX_REPLAY_SPEED (replays run faster than real time), is
-# refused as "future": one garbage time stamp must not drag the device's clock (and silence every
-# other sensor), but a silence of every sensor (an outage, messages dropped under load) is no fault.
-MAX_AHEAD_S = 1.0
-MAX_REPLAY_SPEED = 20.0
-START_SPAN_S = 0.1  # the sensors' agreement that starts a device's clock ...
-RESTART_SPAN_S = 0.5  # ... and that moves a running device to a new one
 ZENOH_HEADROOM_BYTES = 65_536  # Zenoh's limit on a reassembled message: the payload's, plus key and headers
 STALL_GAP_S = 0.25  # a gap between the stall watch's ticks this long: the daemon stood still
 MAX_MESSAGES_PER_PASS = 256  # bounds how long a frame waits for the messages drained with it
@@ -432,66 +432,19 @@ class Daemon:
             if watch.discarded > discarded:
                 device.counters["rejected_off_clock"] += watch.discarded - discarded
             return self._on_new_clock(device, batches, item.received_s)
-        self._check_resync(device, item.received_s)
+        dropped = self._inbox.dropped_of(device.name) + device.counters["dropped_overload"]
+        check_resync(device, item.received_s, dropped, self.preset.segments, self.settings.input_timeout_s)
         batch = device.offsets.corrected(item.segment, batch)  # type: ignore[union-attr]
-        if (reason := self._off_clock(device, item.segment, batch, item.received_s)) is not None:
+        if (reason := off_clock(device, item.segment, batch, item.received_s)) is not None:
             self._reject(device, reason, f"{item.segment} batch at {batch.t[0]} s")
             if reason == "out_of_order":
                 device.offsets.went_back.add(item.segment)  # type: ignore[union-attr]
-            self._observe_lead(device, item.segment, batch)
+            observe_lead(device, item.segment, batch)
             agreed = device.clock.offer(item.segment, batch, item.received_s)
-            return self._on_new_clock(device, agreed, item.received_s) if self._may_restart(device, agreed) else []
+            return self._on_new_clock(device, agreed, item.received_s) if may_restart(device, agreed) else []
         if item.segment in device.offsets.went_back:  # type: ignore[union-attr]
-            self._observe_lead(device, item.segment, batch)  # behind after going back: watched on
+            observe_lead(device, item.segment, batch)  # behind after going back: watched on
         return self._advance(device, item.segment, batch, item.received_s)
-
-    def _may_restart(self, device: DeviceState, agreed: list[tuple[str, ImuBatch]] | None) -> bool:
-        """Whether a new clock that most sensors agree on (``device.clock``: for ``RESTART_SPAN_S`` of
-        wall time, samples enough for the rate) may replace the running one, discarding its
-        calibration: only when the running clock has lost its majority (a hub or replay restarted
-        stops sending on the old clock). Forged batches beside a walking wearer never restart it."""
-        if agreed is None:
-            return False
-        since_s = time.perf_counter() - RESTART_SPAN_S
-        still = sorted(s for s, heard_s in device.heard_s.items() if heard_s >= since_s)
-        evidence = {"device": device.name, "new_clock": device.clock.evidence, "old_clock_sensors_heard": still}
-        if len(still) >= device.clock.quorum:
-            device.counters["clock_restarts_refused"] += 1
-            log.warning(json.dumps({"event": "clock_restart_refused", **evidence}))
-            return False
-        log.warning(json.dumps({"event": "clock_restart", **evidence}))
-        return True
-
-    def _check_resync(self, device: DeviceState, received_s: float) -> None:
-        """After messages dropped or a silence of the device, every sensor's next batch is taken as
-        it comes (no "ahead" check): they come back one after the other, each ahead of the rest."""
-        dropped = self._inbox.dropped_of(device.name) + device.counters["dropped_overload"]
-        if dropped != device.dropped_seen or received_s - device.last_heard_s > self.settings.input_timeout_s:
-            device.resyncing = set(self.preset.segments)
-            device.dropped_seen = dropped
-
-    def _observe_lead(self, device: DeviceState, segment: str, batch: ImuBatch) -> None:
-        offsets, pipeline = device.offsets, device.pipeline
-        assert offsets is not None and pipeline is not None
-        lead = offsets.lead_s(segment, batch, pipeline.last_t_s)
-        if lead is not None and (offset := offsets.observe(segment, batch, lead)) is not None:
-            device.counters["clock_corrections"] += 1
-            log.warning(json.dumps({"event": "clock_corrected", "device": device.name, "sensor": segment,
-                                    "offset_s": offset}))  # fmt: skip
-
-    def _off_clock(self, device: DeviceState, segment: str, batch: ImuBatch, received_s: float) -> str | None:
-        last_t_s = device.pipeline.last_t_s  # type: ignore[union-attr]
-        if batch.t[0] <= last_t_s[segment]:
-            return "out_of_order"  # a duplicate, or older than the sensor's newest sample
-        others = [t + (received_s - device.heard_s[s]) * MAX_REPLAY_SPEED
-                  for s, t in last_t_s.items() if s != segment and s in device.heard_s]  # fmt: skip
-        if others and batch.t[-1] > max(others) + MAX_AHEAD_S:
-            return "future"
-        if segment not in device.resyncing:
-            lead = SensorOffsets.lead_s(segment, batch, last_t_s)
-            if lead is not None and lead > LEAD_TOLERANCE_S:
-                return "ahead"
-        return None
 
     def _on_new_clock(self, device: DeviceState, batches: list[tuple[str, ImuBatch]] | None,
                       received_s: float) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:  # fmt: skip
@@ -521,7 +474,7 @@ class Daemon:
         device.offsets, device.resyncing = SensorOffsets(config.imu_rate_hz), set()
         device.flow.points.clear()
         device.late_before_t_s = -math.inf
-        # A running device moves to another clock only on wall-time evidence (``_may_restart``).
+        # A running device moves to another clock only on wall-time evidence (``clock_agreement.may_restart``).
         device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S, config.imu_rate_hz, RESTART_SPAN_S)
         pending = []
         for segment, batch in batches:

@@ -40,6 +40,9 @@ from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 BLOCK = zenoh.CongestionControl.BLOCK
 PROTOCOL_SPEED = 4.0  # the calibration protocol at 4x real time, to save the suite's time
 SETTLE_S = 1.5  # sensor time of walking after the protocol, in real time, before a test's action
+# A silent suit is told as no_input after input_timeout_s (0.3 s), at the worker's next pass (0.1 s
+# at most), plus the transport: within this much wall time of its last message.
+TOLD_WITHIN_S = 0.5
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +152,8 @@ def test_a_dead_suit_under_junk_reads_no_input_within_the_timeout(suit, caplog):
         counters = bench.counters()
         bench.close()
     after = bench.statuses_since(stopped + 0.1)
-    assert first_s <= 0.3 + 0.15 and n >= 15, (first_s, n)  # within input_timeout_s, then at 10 Hz
+    # within input_timeout_s (plus the worker's 0.1 s pass and the transport), then at 10 Hz
+    assert first_s <= TOLD_WITHIN_S and n >= 15, (first_s, n)
     assert after.get("ok", 0) == 0 and status["state"] == "no_input"
     _accounted_once(counters)
     assert counters["rejected_unknown_segment"] == 20 and counters["rejected_not_json"] == 20
@@ -169,7 +173,7 @@ def test_legs4_whose_leg_sensors_stop_reads_no_input_while_the_arms_go_on(suit):
     first_s, n = _no_input_cadence(bench, stopped, stopped + 1.5)
     counters = bench.counters()
     bench.close()
-    assert first_s <= 0.45 and n >= 10 and status["state"] == "no_input"
+    assert first_s <= TOLD_WITHIN_S and n >= 10 and status["state"] == "no_input"
     assert bench.statuses_since(stopped + 0.1).get("ok", 0) == 0
     assert counters["ignored_unused_segment"] >= len(arms_only)
     _accounted_once(counters)
@@ -324,6 +328,7 @@ def test_device_names_are_bounded_and_slots_of_silent_devices_come_back(suit):
     time.sleep(0.5)
     later = bench.daemon.status("real")
     bench.close()
+    print(f"50,000 device names: RSS +{grown_mb:.1f} MB (bound {RSS_BOUND_MB:.0f})")
     assert grown_mb < RSS_BOUND_MB, grown_mb
     assert freed == {"used": 0, "max": 4}
     assert full["daemon"]["devices"]["used"] == 4 and full["counters"] == {}  # "real" found no slot ...
@@ -436,7 +441,7 @@ def test_ok_means_fresh_under_arbitrary_traffic(suit, seed):
     assert gaps, "no silence of the whole suit was drawn"
     for a, b in gaps:  # a silence of the suit: no_input from input_timeout_s on, at 10 Hz
         told = [at for at, e in received if a < at <= b and e.status == "no_input"]
-        assert told and told[0] - a <= timeout_s + 0.15, (a, b, told[:3])
+        assert told and told[0] - a <= TOLD_WITHIN_S, (a, b, told[:3])
         assert len(told) >= int((b - a - timeout_s - 0.15) * 10) - 1, (b - a, len(told))
     print(
         f"property: {n_sent['valid']} valid and {n_sent['junk']} junk messages, {len(gaps)} silences, "

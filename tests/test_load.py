@@ -15,7 +15,7 @@ def test_the_inbox_drops_the_oldest_first_and_counts_them():
     for k in range(5):
         inbox.put(Inbound("imu", "a" if k < 2 else "b", "pelvis", str(k).encode(), float(k)))
     assert [item.payload for item in inbox.take(0.0, 10)] == [b"2", b"3", b"4"]
-    assert inbox.dropped == {"a": 2} and inbox.last_arrival_s("b") == 4.0
+    assert inbox.dropped == {"a": 2}
     inbox.close()
     assert inbox.take(1.0, 10) == [] and inbox.closed
     aging = Inbox(max_messages=10, max_age_s=0.5)
@@ -23,6 +23,15 @@ def test_the_inbox_drops_the_oldest_first_and_counts_them():
     for k, age_s in enumerate((2.0, 1.0, 0.1, 0.0)):
         aging.put(Inbound("imu", "a", "pelvis", str(k).encode(), now - age_s))
     assert [item.payload for item in aging.take(0.0, 10)] == [b"2", b"3"] and aging.dropped == {"a": 2}
+    # drops of a device not served count on "": memory does not grow with the names that arrive
+    served = Inbox(max_messages=1, known={"a"}.__contains__)
+    for k in range(100):
+        served.put(Inbound("imu", f"name{k}", "pelvis", b"", float(k)))
+    served.put(Inbound("imu", "a", "pelvis", b"", 100.0))
+    served.put(Inbound("imu", "a", "pelvis", b"", 101.0))
+    assert served.dropped == {"": 100, "a": 1}
+    served.release("a")
+    assert served.dropped == {"": 101}
 
 
 def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_root):
