@@ -25,7 +25,7 @@ A calibration restarts only on an explicit request on the exact key, at most onc
 ``RESTART_SPAN_S`` of wall time with samples enough for the rate, while the old clock has lost
 its majority; every batch's time stamps are checked against the IMU rate
 (``service.sample_timing``); and after the daemon itself stood still, frames older than
-``max_queue_age_s`` are skipped, not published late (``service.stall``).
+``max_queue_age_s`` are skipped, not published late (``_stalled``).
 """
 
 import json
@@ -73,7 +73,6 @@ from service.pipeline import (
 from service.sample_timing import SampleTiming
 from service.sensor_clock import SensorClockWatch, SensorOffsets
 from service.settings import ServeSettings
-from service.stall import StallWatch
 from service.traffic import (
     CalibrateRateLimit,
     TrafficCounters,
@@ -92,7 +91,7 @@ CALIBRATING_EVERY_S = 0.1  # sensor time between "calibrating" messages
 NO_INPUT_EVERY_S = 0.1  # wall time between "no_input" messages
 MEANINGLESS_VAR_DEG2 = 1.0e4  # the variance of a message whose angle means nothing
 ZENOH_HEADROOM_BYTES = 65_536  # Zenoh's limit on a reassembled message: the payload's, plus key and headers
-STALL_GAP_S = 0.25  # a gap between the stall watch's ticks this long: the daemon stood still
+STALL_RECKONING_S = 2.0  # after a stall, frames are judged by the device's clock for its length and this
 MAX_MESSAGES_PER_PASS = 256  # bounds how long a frame waits for the messages drained with it
 LOG_EVERY_S = 1.0  # at most one log line per rejection reason and device per second
 
@@ -125,7 +124,6 @@ class Daemon:
         self.store = (CalibrationStore(settings.state_dir, settings.sensors, settings.calibration_max_age_s)
                       if settings.state_dir and settings.use_mag else None)  # fmt: skip
         self._inbox = Inbox(settings.max_queued_messages, settings.max_queue_age_s, known=self.devices.__contains__)
-        self._stalls = StallWatch(min_gap_s=min(STALL_GAP_S, settings.max_queue_age_s))
         self.worker_priority = 0  # the real-time priority the worker runs at (0: none)
         self._worker = threading.Thread(target=self._work, name="kneestream-worker", daemon=True)
         self.session = open_session(settings.mode, settings.listen, settings.connect, settings.zenoh_config,
@@ -335,12 +333,17 @@ class Daemon:
         torch.set_num_threads(1)
         if self.settings.worker_priority:
             self._raise_priority(self.settings.worker_priority)
+        # The worker stands still with the process (SIGSTOP, a long pause) and so sees it: a wait
+        # for messages far beyond its timeout, or a pass far beyond max_queue_age_s (``_stalled``).
+        max_age_s, mark = self.settings.max_queue_age_s, time.perf_counter()
         while not self._inbox.closed:
             pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
-            for item in self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS):
+            items = self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS)
+            if (taken := time.perf_counter()) - mark > NO_INPUT_EVERY_S + max_age_s:
+                self._stalled(mark, taken)
+            for item in items:
                 with self._lock:  # per message: a status query waits for one at most
-                    self._after_stalls()
-                    if time.perf_counter() - item.received_s > self.settings.max_queue_age_s:
+                    if time.perf_counter() - item.received_s > max_age_s:
                         self._stale(item.device)  # it waited in this pass: as in the inbox, dropped
                         continue
                     try:
@@ -353,10 +356,11 @@ class Daemon:
                 self._internal_error(None)
             with self._lock:
                 try:
-                    self._after_stalls()
                     self._watch_inputs()
                 except Exception:
                     self._internal_error(None)
+            if (mark := time.perf_counter()) - taken > max_age_s:
+                self._stalled(taken, mark)
 
     def _raise_priority(self, priority: int) -> None:
         """This thread (the worker) on the real-time scheduler, where the system allows it."""
@@ -383,14 +387,18 @@ class Daemon:
             self._logged_s["internal_error"] = now
         log.exception(json.dumps({"event": "internal_error", "device": name}))
 
-    def _after_stalls(self) -> None:
-        """After the daemon stood still, each device's frames older than ``max_queue_age_s`` by its
-        own clock are late: skipped and counted, never published (``service.stall``)."""
-        for stalled_from_s, resumed_s in self._stalls.take():
+    def _stalled(self, stalled_from_s: float, resumed_s: float) -> None:
+        """The worker stood still from ``stalled_from_s`` to ``resumed_s`` (wall): what Zenoh held
+        meanwhile arrives at once, stamped as fresh. Until that backlog is worked off, each
+        device's frames are judged by its own clock as it ran before (``DeviceState.stall_anchor``):
+        those over ``max_queue_age_s`` late are skipped and counted, never published."""
+        with self._lock:
             for device in self.devices.values():
-                late = device.flow.late_before_s(stalled_from_s, resumed_s, self.settings.max_queue_age_s)
-                device.late_before_t_s = max(device.late_before_t_s, late)
-            log.warning(json.dumps({"event": "stalled", "seconds": round(resumed_s - stalled_from_s, 3)}))
+                if device.stall_anchor is None:  # a stall within a stall: the first one's clock holds
+                    device.stall_anchor = device.flow.present_after_stall(stalled_from_s)
+                # the backlog of a stall holds its length of samples: worked off well within this
+                device.stall_reckoning_until_s = resumed_s + (resumed_s - stalled_from_s) + STALL_RECKONING_S
+        log.warning(json.dumps({"event": "stalled", "seconds": round(resumed_s - stalled_from_s, 3)}))
 
     def _accept(self, item: Inbound) -> list[tuple[DeviceState, DevicePipeline, PendingFrame]]:
         device = self.devices.get(item.device)
@@ -473,7 +481,7 @@ class Daemon:
         device.last_estimate, device.heard_s, device.last_calibrating_t_s = None, {}, -math.inf
         device.offsets, device.resyncing = SensorOffsets(config.imu_rate_hz), set()
         device.flow.points.clear()
-        device.late_before_t_s = -math.inf
+        device.stall_anchor = None
         # A running device moves to another clock only on wall-time evidence (``clock_agreement.may_restart``).
         device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S, config.imu_rate_hz, RESTART_SPAN_S)
         pending = []
@@ -522,8 +530,8 @@ class Daemon:
             aepm = samples.get(k)
             thigh = None if frame.thigh_window is None else RawEstimate(*next(thighs))
             with self._lock:
-                self._after_stalls()
-                if time.perf_counter() - frame.received_s > max_age_s or frame.t_s < device.late_before_t_s:
+                now = time.perf_counter()
+                if now - frame.received_s > max_age_s or device.late_after_stall(frame.t_s, now, max_age_s):
                     device.counters["frames_skipped_late"] += 1  # late is wrong: never published, even as ok
                     continue
                 estimate = pipeline.finish(frame, aepm, thigh, following.get(k))
@@ -589,7 +597,6 @@ class Daemon:
         """Finish the queued messages, then undeclare everything and close the session."""
         self._inbox.close()
         self._worker.join(timeout=5.0)
-        self._stalls.close()
         for entity in (*self._entities, *self._publishers.values()):
             entity.undeclare()
         self.session.close()

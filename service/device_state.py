@@ -33,15 +33,17 @@ class Flow:
         while self.points and self.points[0][0] < arrival_s - FLOW_HISTORY_S:
             self.points.popleft()
 
-    def late_before_s(self, stalled_from_s: float, resumed_s: float, max_age_s: float) -> float:
-        """The sensor time before which a frame is over ``max_age_s`` late, after a stall of the
-        daemon from ``stalled_from_s`` to ``resumed_s`` (wall); -inf when nothing came before it."""
+    def present_after_stall(self, stalled_from_s: float) -> tuple[float, float, float] | None:
+        """(arrival_s, t_s, speed) of the flow before the daemon stood still from ``stalled_from_s``
+        (wall): the device's clock then runs on at ``speed`` from ``t_s`` at ``arrival_s``, so that
+        its present at any later wall time is known while the backlog is worked off. None when
+        nothing came before the stall."""
         before = [p for p in self.points if p[0] <= stalled_from_s]
         if not before:
-            return -math.inf
+            return None
         (a0, t0), (a1, t1) = before[0], before[-1]
         speed = (t1 - t0) / (a1 - a0) if a1 - a0 >= MIN_FLOW_SPAN_S and t1 > t0 else 1.0
-        return t1 + speed * (resumed_s - a1) - speed * max_age_s
+        return a1, t1, speed
 
 
 @dataclass
@@ -68,7 +70,23 @@ class DeviceState:
     logged_s: dict[str, float] = field(default_factory=dict)
     wrong_rate_warned: set[str] = field(default_factory=set)
     flow: Flow = field(default_factory=Flow)
-    late_before_t_s: float = -math.inf  # frames before this sensor time are late (after a stall)
+    # After the daemon stood still: the device's clock as it ran before (arrival_s, t_s, speed),
+    # until a frame within max_queue_age_s of its present is published (the backlog is worked
+    # off), or until stall_reckoning_until_s (wall): a replay may pause where a suit never does
+    stall_anchor: tuple[float, float, float] | None = None
+    stall_reckoning_until_s: float = -math.inf
+
+    def late_after_stall(self, t_s: float, now_s: float, max_age_s: float) -> bool:
+        """Whether a frame is over ``max_age_s`` late by the device's clock after a stall (then it
+        is skipped); the first frame that is not ends the stall's reckoning."""
+        if self.stall_anchor is None or now_s > self.stall_reckoning_until_s:
+            self.stall_anchor = None
+            return False
+        arrival_s, anchor_t_s, speed = self.stall_anchor
+        if t_s < anchor_t_s + speed * (now_s - arrival_s - max_age_s):
+            return True
+        self.stall_anchor = None
+        return False
 
     def start_protocol(self, segments: tuple[str, ...], rate_hz: float, start_span_s: float) -> None:
         """No pipeline until the sensors agree on a clock again, then a new calibration protocol,

@@ -316,7 +316,9 @@ def test_device_names_are_bounded_and_slots_of_silent_devices_come_back(suit):
     _accounted_once(counters)
     assert counters["received"] == 50_000 and counters["rejected_bad_device_name"] == 25_000
     # the valid names: a slot for the first few (released when silent, their batch off any clock)
-    assert counters["rejected_unknown_device"] + counters.get("rejected_off_clock", 0) == 25_000
+    assert (
+        sum(counters.get(k, 0) for k in ("rejected_unknown_device", "rejected_off_clock", "held_off_clock")) == 25_000
+    )
     time.sleep(2.5)  # the names that took the slots fall silent: their slots come back
     freed = bench.daemon.status("real")["daemon"]["devices"]
     for name in ("a1", "a2", "a3", "a4", "real"):
