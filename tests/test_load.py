@@ -45,5 +45,7 @@ def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_r
     assert r["status_reply_s"] < 2.0  # the daemon answers while it drowns
     estimates = [e for e in r["estimates"] if e["status"] != "calibrating"]
     assert all(np.isfinite(e["angle_deg"]) and e["var_deg2"] > 0 for e in estimates)
-    # Oldest first: what was sent last was processed, up to the last frame.
-    assert estimates[-1]["t"] > r["last_sent_t_s"] - 0.5
+    # Oldest first: what was sent last was processed, up to what the daemon may drop or skip as
+    # stale at the end: max_queue_age_s (0.5 s) of wall time, 5 s of sensor time at 10x, of a
+    # 100 s burst (dropping the newest first would end the estimates where the inbox first filled).
+    assert estimates[-1]["t"] > r["last_sent_t_s"] - 10.0 * 0.5 - 0.5
