@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -127,6 +128,20 @@ def _calibrated(client: Client, messages: list[ReplayMessage], start_s: float, w
     return start_s + walk_s
 
 
+@contextlib.contextmanager
+def _walking(code: Path, data_root: Path) -> Iterator[tuple[Serve, Client, list[ReplayMessage], float, dict]]:
+    """A daemon (``--device k1``) and a client, calibrated on the suit and walking 2 s: (daemon,
+    client, the suit's messages, the next sensor time, the truth by model frame)."""
+    messages, start_s, truth = _suit(data_root)
+    serve = Serve(code, "--device", "k1")
+    client = Client(serve)
+    try:
+        yield serve, client, messages, _calibrated(client, messages, start_s), truth
+    finally:
+        client.close()
+        serve.close()
+
+
 def _batch(t_s: list[float]) -> str:
     n = len(t_s)
     return json.dumps({"v": 1, "t": t_s, "gyr": [[0.0, 0.0, 0.0]] * n, "acc": [[0.0, 0.0, 9.81]] * n,
@@ -135,78 +150,63 @@ def _batch(t_s: list[float]) -> str:
 
 def dead_suit_junk(code: Path, data_root: Path) -> dict:
     """1. The replay stops; b"junk" on imu/junk every 0.1 s for 3 s."""
-    messages, start_s, _ = _suit(data_root)
-    serve = Serve(code, "--device", "k1")
-    client = Client(serve)
-    _calibrated(client, messages, start_s)
-    stopped = time.perf_counter()
-    for _ in range(30):
-        client.put("kneestream/k1/imu/junk", b"junk")
-        time.sleep(0.1)
-    state = client.status()[0]["state"]
-    figures = {"statuses_during_junk": client.statuses(stopped), "state_after_3_s": state}
-    no_input = [at for at, e in client.received if at >= stopped and e["status"] == "no_input"]
-    figures["first_no_input_after_s"] = round(no_input[0] - stopped, 3) if no_input else None
-    client.close()
-    serve.close()
+    with _walking(code, data_root) as (_serve, client, _messages, _next_s, _truth):
+        stopped = time.perf_counter()
+        for _ in range(30):
+            client.put("kneestream/k1/imu/junk", b"junk")
+            time.sleep(0.1)
+        state = client.status()[0]["state"]
+        figures = {"statuses_during_junk": client.statuses(stopped), "state_after_3_s": state}
+        no_input = [at for at, e in client.received if at >= stopped and e["status"] == "no_input"]
+        figures["first_no_input_after_s"] = round(no_input[0] - stopped, 3) if no_input else None
     return figures
 
 
 def forged_restart(code: Path, data_root: Path) -> dict:
     """2. Six batches 100 s ahead, two samples a second apart, on segments other than r_thigh."""
-    messages, start_s, _ = _suit(data_root)
-    serve = Serve(code, "--device", "k1")
-    client = Client(serve)
-    next_s = _calibrated(client, messages, start_s)
-    injected = time.perf_counter()
-    for segment in [s for s in PRESETS["full"].segments if s != "r_thigh"][:6]:
-        client.put(f"kneestream/k1/imu/{segment}", _batch([next_s + 100.0, next_s + 101.0]))
-    client.stream([m for m in messages if next_s <= m.t_s < next_s + 5.0])
-    counters = client.status()[0]["counters"]
-    figures = {"statuses_5_s_after": client.statuses(injected), "clock_restarts": counters.get("clock_restarts", 0),
-               "rejected_future": counters.get("rejected_future", 0)}  # fmt: skip
-    client.close()
-    serve.close()
+    with _walking(code, data_root) as (_serve, client, messages, next_s, _truth):
+        injected = time.perf_counter()
+        for segment in [s for s in PRESETS["full"].segments if s != "r_thigh"][:6]:
+            client.put(f"kneestream/k1/imu/{segment}", _batch([next_s + 100.0, next_s + 101.0]))
+        client.stream([m for m in messages if next_s <= m.t_s < next_s + 5.0])
+        counters = client.status()[0]["counters"]
+        figures = {"statuses_5_s_after": client.statuses(injected), "clock_restarts": counters.get("clock_restarts", 0),
+                   "rejected_future": counters.get("rejected_future", 0)}  # fmt: skip
     return figures
 
 
 def queries(code: Path, data_root: Path) -> dict:
     """3. One discovery query, wildcard status queries, then 1,000 calibration requests a second for 5 s."""
-    messages, start_s, _ = _suit(data_root)
-    serve = Serve(code, "--device", "k1")
-    client = Client(serve)
-    next_s = _calibrated(client, messages, start_s)
-    asked = time.perf_counter()
-    discovery = sorted({str(r.ok.key_expr) for r in client.session.get("kneestream/k1/**", timeout=2.0) if r.ok})
-    client.stream([m for m in messages if next_s <= m.t_s < next_s + 2.0])
-    after_discovery = client.statuses(asked)
-    star = [s["device"] for s in client.status("kneestream/*/status")]
-    everything = [s.get("state", s.get("calibration")) for s in client.status("kneestream/**")]
-    before = client.status()[0]["counters"]
-    flood_from = time.perf_counter()
+    with _walking(code, data_root) as (_serve, client, messages, next_s, _truth):
+        asked = time.perf_counter()
+        discovery = sorted({str(r.ok.key_expr) for r in client.session.get("kneestream/k1/**", timeout=2.0) if r.ok})
+        client.stream([m for m in messages if next_s <= m.t_s < next_s + 2.0])
+        after_discovery = client.statuses(asked)
+        star = [s["device"] for s in client.status("kneestream/*/status")]
+        everything = [s.get("state", s.get("calibration")) for s in client.status("kneestream/**")]
+        before = client.status()[0]["counters"]
+        flood_from = time.perf_counter()
 
-    def flood() -> None:
-        for k in range(5000):
-            client.session.get("kneestream/k1/calibrate?request=calibrate", handler=lambda reply: None)
-            time.sleep(max(0.0, flood_from + (k + 1) / 1000 - time.perf_counter()))
+        def flood() -> None:
+            for k in range(5000):
+                client.session.get("kneestream/k1/calibrate?request=calibrate", handler=lambda reply: None)
+                time.sleep(max(0.0, flood_from + (k + 1) / 1000 - time.perf_counter()))
 
-    flooder = threading.Thread(target=flood)
-    flooder.start()
-    sent = client.stream([m for m in messages if next_s + 2.0 <= m.t_s < next_s + 7.0])
-    flooder.join()
-    time.sleep(1.0)
-    counters = client.status()[0]["counters"]
-    told = sorted(at for at, _ in client.received if at >= flood_from)
-    gaps = np.diff([flood_from, *told, time.perf_counter()])
-    handled = sum(v for k, v in counters.items() if k == "accepted" or k.startswith(("rejected_", "dropped")))
-    handled -= sum(v for k, v in before.items() if k == "accepted" or k.startswith(("rejected_", "dropped")))
-    figures = {"discovery_replies": discovery, "statuses_2_s_after_discovery": after_discovery,
-               "kneestream/*/status devices": star, "kneestream/** answers": everything,
-               "flood_longest_silence_s": round(float(gaps.max()), 3), "flood_imu_sent": len(sent),
-               "flood_imu_unaccounted": len(sent) - handled,
-               "calibrations_requested": counters.get("calibrations_requested", 0)}  # fmt: skip
-    client.close()
-    serve.close()
+        flooder = threading.Thread(target=flood)
+        flooder.start()
+        sent = client.stream([m for m in messages if next_s + 2.0 <= m.t_s < next_s + 7.0])
+        flooder.join()
+        time.sleep(1.0)
+        counters = client.status()[0]["counters"]
+        told = sorted(at for at, _ in client.received if at >= flood_from)
+        gaps = np.diff([flood_from, *told, time.perf_counter()])
+        handled = sum(v for k, v in counters.items() if k == "accepted" or k.startswith(("rejected_", "dropped")))
+        handled -= sum(v for k, v in before.items() if k == "accepted" or k.startswith(("rejected_", "dropped")))
+        figures = {"discovery_replies": discovery, "statuses_2_s_after_discovery": after_discovery,
+                   "kneestream/*/status devices": star, "kneestream/** answers": everything,
+                   "flood_longest_silence_s": round(float(gaps.max()), 3), "flood_imu_sent": len(sent),
+                   "flood_imu_unaccounted": len(sent) - handled,
+                   "calibrations_requested": counters.get("calibrations_requested", 0)}  # fmt: skip
     return figures
 
 
@@ -230,26 +230,21 @@ def wrong_rate(code: Path, data_root: Path, rate_hz: float = 200.0) -> dict:
 
 def squeezed_batch(code: Path, data_root: Path) -> dict:
     """4. One batch of 1,000 samples spread over 9 ms on r_thigh, then 10 s of walking."""
-    messages, start_s, truth = _suit(data_root)
-    serve = Serve(code, "--device", "k1")
-    client = Client(serve)
-    next_s = _calibrated(client, messages, start_s)
-    injected = time.perf_counter()
-    n = 1000
-    client.put("kneestream/k1/imu/r_thigh", json.dumps({"v": 1, "t": [next_s + 0.005 + k * 9e-6 for k in range(n)],
-                                                        "gyr": [[3.0, 0.0, 0.0]] * n, "acc": [[0.0, 0.0, 9.81]] * n,
-                                                        "mag": [[20.0, 0.0, -40.0]] * n}))  # fmt: skip
-    client.stream([m for m in messages if next_s <= m.t_s < next_s + 10.0])
-    time.sleep(0.5)
-    ok = [e for at, e in client.received if at >= injected and e["status"] == "ok" and round(e["t"] * 50) in truth]
-    errors = np.abs([e["angle_deg"] - truth[round(e["t"] * 50)] for e in ok])
-    counters = client.status()[0]["counters"]
-    figures = {"statuses_10_s_after": client.statuses(injected),
-               "ok_rmse_deg": round(float(np.sqrt(np.mean(errors**2))), 2),
-               "ok_max_error_deg": round(float(errors.max()), 1),
-               "rejected_wrong_rate": counters.get("rejected_wrong_rate", 0)}  # fmt: skip
-    client.close()
-    serve.close()
+    with _walking(code, data_root) as (_serve, client, messages, next_s, truth):
+        injected = time.perf_counter()
+        n = 1000
+        client.put("kneestream/k1/imu/r_thigh", json.dumps({"v": 1, "t": [next_s + 0.005 + k * 9e-6 for k in range(n)],
+                                                            "gyr": [[3.0, 0.0, 0.0]] * n, "acc": [[0.0, 0.0, 9.81]] * n,
+                                                            "mag": [[20.0, 0.0, -40.0]] * n}))  # fmt: skip
+        client.stream([m for m in messages if next_s <= m.t_s < next_s + 10.0])
+        time.sleep(0.5)
+        ok = [e for at, e in client.received if at >= injected and e["status"] == "ok" and round(e["t"] * 50) in truth]
+        errors = np.abs([e["angle_deg"] - truth[round(e["t"] * 50)] for e in ok])
+        counters = client.status()[0]["counters"]
+        figures = {"statuses_10_s_after": client.statuses(injected),
+                   "ok_rmse_deg": round(float(np.sqrt(np.mean(errors**2))), 2),
+                   "ok_max_error_deg": round(float(errors.max()), 1),
+                   "rejected_wrong_rate": counters.get("rejected_wrong_rate", 0)}  # fmt: skip
     return figures
 
 
@@ -299,34 +294,29 @@ def bad_keys(code: Path, data_root: Path) -> dict:
 
 def stall(code: Path, data_root: Path, stopped_s: float = 3.0) -> dict:
     """7. SIGSTOP for 3 s while the suit streams in real time, then SIGCONT."""
-    messages, start_s, _ = _suit(data_root)
-    serve = Serve(code, "--device", "k1")
-    client = Client(serve)
-    next_s = _calibrated(client, messages, start_s)
-    walk = [m for m in messages if next_s <= m.t_s < next_s + 8.0]
-    started = time.perf_counter()
-    timer = threading.Timer(1.0, lambda: serve.process.send_signal(signal.SIGSTOP))
-    resume = threading.Timer(1.0 + stopped_s, lambda: serve.process.send_signal(signal.SIGCONT))
-    timer.start()
-    resume.start()
-    client.stream(walk)
-    time.sleep(0.5)
-    # A frame's samples were all sent by started + (t - first) + 0.02 s (real time): how late it came.
-    late = [
-        at - (started + e["t"] - walk[0].t_s + 0.02)
-        for at, e in client.received
-        if at >= started and e["status"] == "ok"
-    ]
-    status = client.status()[0]
-    resumed_s = started + 1.0 + stopped_s
-    figures = {"ok_in_the_second_after": sum(1 for at, e in client.received
-                                             if resumed_s <= at < resumed_s + 1.0 and e["status"] == "ok"),
-               "ok_later_than_0.6_s": sum(x > 0.6 for x in late), "ok_latest_s": round(max(late), 3),
-               "frames_skipped": status.get("frames_skipped"),
-               "max_latency_ms": round(max(e["latency_ms"] for at, e in client.received if at >= started), 1),
-               }  # fmt: skip
-    client.close()
-    serve.close()
+    with _walking(code, data_root) as (serve, client, messages, next_s, _truth):
+        walk = [m for m in messages if next_s <= m.t_s < next_s + 8.0]
+        started = time.perf_counter()
+        timer = threading.Timer(1.0, lambda: serve.process.send_signal(signal.SIGSTOP))
+        resume = threading.Timer(1.0 + stopped_s, lambda: serve.process.send_signal(signal.SIGCONT))
+        timer.start()
+        resume.start()
+        client.stream(walk)
+        time.sleep(0.5)
+        # A frame's samples were all sent by started + (t - first) + 0.02 s (real time): how late it came.
+        late = [
+            at - (started + e["t"] - walk[0].t_s + 0.02)
+            for at, e in client.received
+            if at >= started and e["status"] == "ok"
+        ]
+        status = client.status()[0]
+        resumed_s = started + 1.0 + stopped_s
+        figures = {"ok_in_the_second_after": sum(1 for at, e in client.received
+                                                 if resumed_s <= at < resumed_s + 1.0 and e["status"] == "ok"),
+                   "ok_later_than_0.6_s": sum(x > 0.6 for x in late), "ok_latest_s": round(max(late), 3),
+                   "frames_skipped": status.get("frames_skipped"),
+                   "max_latency_ms": round(max(e["latency_ms"] for at, e in client.received if at >= started), 1),
+                   }  # fmt: skip
     return figures
 
 

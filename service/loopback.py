@@ -43,11 +43,17 @@ class LoopbackDaemon:
         self.session = (open_session("peer", [EPHEMERAL_LOOPBACK], [self.endpoint]) if mode == "peer"
                         else open_session("client", [], [self.endpoint]))  # fmt: skip
         self.estimates: list[KneeEstimate] = []
-        self.subscriber = self.session.declare_subscriber(
-            f"kneestream/{device}/knee/estimate",
-            lambda s: self.estimates.append(KneeEstimate.model_validate_json(s.payload.to_bytes())),
-        )
+        self.received: list[tuple[float, KneeEstimate]] = []  # with their arrival (perf_counter)
+        self.subscriber = self.session.declare_subscriber(f"kneestream/{device}/knee/estimate", self._on_estimate)
         time.sleep(1.0)  # the peers find each other
+
+    def _on_estimate(self, sample: zenoh.Sample) -> None:
+        try:
+            estimate = KneeEstimate.model_validate_json(sample.payload.to_bytes())
+        except ValueError:  # this side's own junk on a wildcard key (kneestream/k1/**) reaches it too
+            return
+        self.estimates.append(estimate)
+        self.received.append((time.perf_counter(), estimate))
 
     def send(self, messages: list[ReplayMessage], speed: float = 0.0) -> None:
         """Publish the messages as fast as Zenoh takes them (or at ``speed`` times real time), then

@@ -29,13 +29,11 @@ from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
 from imu_pose.synthetic import synthesize
 from service.daemon import Daemon
-from service.loopback import free_endpoint
-from service.messages import KneeEstimate
+from service.loopback import LoopbackDaemon, free_endpoint
 from service.replay import ReplayMessage, replay_messages
 from service.scenario import walk_suit
 from service.settings import load_settings
 from service.traffic import messages_accounted
-from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
 BLOCK = zenoh.CongestionControl.BLOCK
 PROTOCOL_SPEED = 4.0  # the calibration protocol at 4x real time, to save the suite's time
@@ -53,23 +51,13 @@ def suit(data_root):
             "model": load_model(default_weights("full"))}  # fmt: skip
 
 
-class Bench:
-    """A daemon in this process with a client session beside it that publishes and listens."""
+class Bench(LoopbackDaemon):
+    """A daemon in this process with a client session beside it that publishes and listens
+    (``received``: the estimates with their arrival), in the ways of this file's tests; device
+    ``k1`` unless named."""
 
     def __init__(self, model: AEPM, device: str = "k1", **settings: object) -> None:
-        self.device, endpoint = device, free_endpoint()
-        self.daemon = Daemon(load_settings(device=device, listen=[endpoint], **settings), model)
-        self.session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
-        self.received: list[tuple[float, KneeEstimate]] = []
-        self.subscriber = self.session.declare_subscriber(f"kneestream/{device}/knee/estimate", self._on_estimate)
-        time.sleep(1.0)  # the peers find each other
-
-    def _on_estimate(self, sample: zenoh.Sample) -> None:
-        try:
-            estimate = KneeEstimate.model_validate_json(sample.payload.to_bytes())
-        except ValueError:  # this client's own junk on a wildcard key (kneestream/k1/**) reaches it too
-            return
-        self.received.append((time.perf_counter(), estimate))
+        super().__init__(model, device, **settings)
 
     def put(self, key: str, payload: str | bytes) -> None:
         self.session.put(key, payload, congestion_control=BLOCK)
@@ -106,13 +94,6 @@ class Bench:
             last = counters
             time.sleep(0.3)
         return self.daemon.all_counters()
-
-    def close(self) -> dict:
-        status = self.daemon.status(self.device)
-        self.subscriber.undeclare()
-        self.session.close()
-        self.daemon.close()
-        return status
 
 
 def _accounted_once(counters: dict[str, int]) -> None:
