@@ -5,7 +5,7 @@ A plain Zenoh client on loopback feeds the daemon a synthetic suit (Human3.6M S5
 ``mems`` noise, 12 IMUs at 100 Hz, 2 samples per message: the calibration protocol at 4x real
 time, then walking in real time) and does what an outsider would. Each scenario prints what a
 controller subscribed to the estimates saw. ``--code DIR`` runs the daemon from another checkout
-(for example ``git worktree add /tmp/before be6640d``), to measure the same scenarios before a
+(for example ``git worktree add ../before be6640d``, then ``--code ../before``), to measure the same scenarios before a
 change; the client side is this checkout's.
 
     python bench/hostile_traffic.py [--scenario NAME ...] [--code DIR]
