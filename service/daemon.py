@@ -420,6 +420,9 @@ class Daemon:
             self._reject(device, str(error).split(":", 1)[0], str(error))
             return []
         if device is None:  # "*": a slot is taken by a valid batch of a sensor the preset uses, no less
+            if (wrong := SampleTiming(self.settings.imu_rate_hz).check(item.segment, batch.t)) is not None:
+                self._reject(None, "wrong_rate", f"{item.device!r} {item.segment}: {wrong}")  # no slot for it
+                return []
             if len(self.devices) >= self.settings.max_devices:
                 self._reject(None, "unknown_device", self._no_slot(item.device))
                 return []
