@@ -44,6 +44,11 @@ class AEPMConfig:
     temporal_span: int = 0
     # False computes attention step by step as the paper's code does (for benchmarks only).
     fused_attention: bool = True
+    # True: the samples are centred on the mean decoder's μ (x̂ᵢ = μ + σ·(Sᵢ - S̄)/std(S) per token),
+    # so that their average, the published estimate, is μ itself, trained for accuracy, and their
+    # spread is σ, trained by likelihood (aepm/train.py point_loss). False: the paper's samples, whose average
+    # is μ plus whatever offset the best-of-N loss gives them.
+    point_estimate: bool = False
 
     def __post_init__(self) -> None:
         if self.temporal_span and not self.causal:
@@ -310,9 +315,14 @@ class AEPM(nn.Module):
         raw samples (B, N, F, T, C)."""
         return self.decode(self.encode(x))
 
+    def _reparameterise(
+        self, outputs: tuple[torch.Tensor, torch.Tensor, torch.Tensor], per_frame: bool = True
+    ) -> torch.Tensor:
+        return reparameterise(*outputs, per_frame=per_frame, centred=self.config.point_estimate)
+
     def estimates(self, x: torch.Tensor) -> torch.Tensor:
         """(B, F, T, C) normalised, masked tokens -> reparameterised samples (B, N, F, T, C)."""
-        return reparameterise(*self(x), per_frame=self.config.causal)
+        return self._reparameterise(self(x), per_frame=self.config.causal)
 
     def last_frame_estimates(self, x: torch.Tensor) -> torch.Tensor:
         """(B, F, T, C) normalised, masked tokens -> reparameterised samples (B, N, 1, T, C) of the
@@ -320,14 +330,14 @@ class AEPM(nn.Module):
         (the streaming path). A non-causal model's samples depend on every frame's spread."""
         if not self.config.causal:
             raise ValueError("last-frame estimates need a causal model")
-        return reparameterise(*self.decode(self.encode_last_frame(x)), per_frame=True)
+        return self._reparameterise(self.decode(self.encode_last_frame(x)))
 
     def next_frame_estimates(self, x: torch.Tensor, cache: list[torch.Tensor]) -> torch.Tensor:
         """(B, T, C) normalised, masked tokens of a window's last frame and ``encode_prefix`` of the
         frames before -> reparameterised samples (B, N, 1, T, C), as ``last_frame_estimates``."""
         if not self.config.causal:
             raise ValueError("estimates from a window's prefix need a causal model")
-        return reparameterise(*self.decode(self.encode_next_frame(x, cache)[0]), per_frame=True)
+        return self._reparameterise(self.decode(self.encode_next_frame(x, cache)[0]))
 
     def stream_estimates(self, x: torch.Tensor, cache: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """A span model's stream, one frame at a time, each computed once: (B, T, C) normalised,
@@ -339,16 +349,20 @@ class AEPM(nn.Module):
             raise ValueError("a stream one frame at a time needs a span model")
         features, extended = self.encode_next_frame(x, cache)
         keep = self.config.temporal_span - 1
-        return reparameterise(*self.decode(features), per_frame=True), [c[:, :, -keep:] for c in extended]
+        return self._reparameterise(self.decode(features)), [c[:, :, -keep:] for c in extended]
 
 
 def reparameterise(
-    mean: torch.Tensor, logvar: torch.Tensor, samples: torch.Tensor, per_frame: bool = False
+    mean: torch.Tensor, logvar: torch.Tensor, samples: torch.Tensor, per_frame: bool = False, centred: bool = False
 ) -> torch.Tensor:
     """x̂ᵢ = μ + σ / std(S) · Sᵢ, (B, N, F, T, C), std(S) taken over the samples and averaged
     over the window (the paper) or, ``per_frame``, over each frame's tokens only, which keeps a
-    causal model's frame estimates free of later frames."""
+    causal model's frame estimates free of later frames. ``centred``: x̂ᵢ = μ + σ (Sᵢ - S̄) / std(S)
+    per token, so that the samples average to μ with a spread of σ."""
+    sigma = torch.exp(0.5 * logvar)[:, None]  # (B, 1, F, T, 1)
+    if centred:  # each token's samples standardised: their average is μ and their spread σ exactly
+        standard = (samples - samples.mean(dim=1, keepdim=True)) / samples.std(dim=1, keepdim=True).clamp_min(1e-6)
+        return mean[:, None] + sigma * standard
     spread = samples.std(dim=1).mean(dim=(2, 3) if per_frame else (1, 2, 3)).clamp_min(1e-6)  # (B, F) | (B,)
     spread = spread[:, None, :, None, None] if per_frame else spread[:, None, None, None, None]
-    sigma = torch.exp(0.5 * logvar)[:, None]  # (B, 1, F, T, 1)
     return mean[:, None] + sigma * samples / spread

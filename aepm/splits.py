@@ -18,6 +18,7 @@ from pathlib import Path
 from imu_pose.datasets import DATASETS, DatasetFile, discover
 
 SPLITS = ("train", "validation", "test", "calibration", "fold")
+N_PERSON_FOLDS = 3
 
 
 def _rules() -> dict:
@@ -31,13 +32,19 @@ def split_files(
     *,
     hold_out: bool = False,
     hold_out_fold: bool = False,
+    leave_out_fold: int | None = None,
 ) -> list[DatasetFile]:
     """The files of ``split`` in ``datasets`` under the data root (missing folders give none);
     ``hold_out``: the calibration split's files leave train; ``hold_out_fold`` (a fold model): the
-    calibration and the fold split's files both leave train."""
+    calibration and the fold split's files both leave train; ``leave_out_fold``: that person fold's
+    files leave train and validation."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
     rules = _rules()
+    if leave_out_fold is not None:
+        left_out = {f.path for f in person_fold_files(root, leave_out_fold, datasets)}
+        kept = split_files(root, split, datasets, hold_out=hold_out, hold_out_fold=hold_out_fold)
+        return kept if split in ("test", "calibration", "fold") else [f for f in kept if f.path not in left_out]
     chosen: list[DatasetFile] = []
     for dataset in datasets:
         rule = rules[dataset]
@@ -54,6 +61,26 @@ def split_files(
                 left_out = calibration_out or (hold_out_fold and in_split["fold"])
                 if not (left_out and split == "train"):
                     chosen.append(file)
+    return chosen
+
+
+def person_fold_files(root: str | Path, fold: int, datasets: tuple[str, ...] = DATASETS) -> list[DatasetFile]:
+    """The files of person fold ``fold`` (0 to N_PERSON_FOLDS - 1) in ``datasets``: its people's
+    train and validation files, never a test, calibration or excluded file."""
+    if not 0 <= fold < N_PERSON_FOLDS:
+        raise ValueError(f"person fold {fold} does not exist; choose 0 to {N_PERSON_FOLDS - 1}")
+    rules = _rules()
+    chosen: list[DatasetFile] = []
+    for dataset in datasets:
+        rule = rules[dataset]
+        patterns = rule.get("person_folds", [[]] * N_PERSON_FOLDS)[fold]
+        folder = Path(root) / dataset
+        for file in discover(root, dataset):
+            relative = file.path.relative_to(folder).as_posix()
+            calibration = any(fnmatch(relative, p) for p in rule.get("calibration", []))
+            in_fold = any(fnmatch(relative, p) for p in patterns)
+            if in_fold and not calibration and _split_of(relative, rule) in ("train", "validation"):
+                chosen.append(file)
     return chosen
 
 

@@ -91,6 +91,15 @@ class TrainSettings:
     mirror_probability: float = 0.0  # share of windows mirrored left for right (aepm/mirror.py)
     hold_out_calibration: bool = False  # leave the calibration split's subjects out of training
     hold_out_fold: bool = False  # a fold model: the calibration and the fold split's subjects out
+    # -1: none; K: person fold K's people never train (aepm/splits.toml person_folds), for choosing
+    # recipes on people the model never saw (aepm/fold_score.py)
+    leave_out_fold: int = -1
+    # Frames of a window (its context): 25 is the paper's 0.5 s at 50 Hz. A span model sees exactly
+    # one window: depth·(temporal_span - 1) + 1 frames (span 15: 57 frames, 1.1 s, a gait cycle).
+    window_frames: int = 25
+    # A point model (AEPMConfig.point_estimate): μ trained for accuracy, σ² by likelihood
+    # (point_loss), instead of the two sample stages.
+    point_estimate: bool = False
     # Validation RMSE swings by 2-3 deg from epoch to epoch at lr 1e-3: an exponential moving average
     # of the weights (decay per step; 0: none) is what is validated, kept and shipped.
     ema_decay: float = 0.0
@@ -106,8 +115,9 @@ class TrainSettings:
 
     def model_config(self) -> AEPMConfig:
         return AEPMConfig(
-            n_tokens=n_tokens(self.preset), knee_index=knee_index(self.preset), n_heads=self.n_heads,
-            causal=self.causal, drop_path=self.drop_path, temporal_span=self.temporal_span,
+            n_frames=self.window_frames, n_tokens=n_tokens(self.preset), knee_index=knee_index(self.preset),
+            n_heads=self.n_heads, causal=self.causal, point_estimate=self.point_estimate, drop_path=self.drop_path,
+            temporal_span=self.temporal_span,
         )  # fmt: skip
 
 
@@ -116,6 +126,7 @@ def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
     files = split_files(
         settings.data_root, split, tuple(datasets),
         hold_out=settings.hold_out_calibration, hold_out_fold=settings.hold_out_fold,
+        leave_out_fold=None if settings.leave_out_fold < 0 else settings.leave_out_fold,
     )  # fmt: skip
     if not files:
         raise ValueError(f"no {split} files for {settings.preset} under {settings.data_root}")
@@ -137,6 +148,14 @@ def loss_weights(config: AEPMConfig, settings: TrainSettings) -> torch.Tensor:
     return weights / weights.sum() / config.in_channels
 
 
+def _normalised_target(model: AEPM, windows: torch.Tensor) -> torch.Tensor:
+    """(B, F, T, C) raw windows -> the truth in the model's normalised units, the knee unmasked."""
+    knee = model.config.knee_index
+    target = model.normalise(windows.clone())
+    target[..., knee, :] = (windows[..., knee, :] - model.input_mean[knee]) / model.input_std[knee]
+    return target
+
+
 def window_loss(
     model: AEPM,
     windows: torch.Tensor,
@@ -148,10 +167,9 @@ def window_loss(
     """Stage one or two loss of a batch of raw windows (B, F, T, C), read from ``inputs`` (the
     windows perturbed) where given. ``per_frame``: each frame is a window's last (a span model's
     sequence), and best-of-N picks the best sample per frame, not per window."""
-    target = model.normalise(windows.clone())
-    target[..., model.config.knee_index, :] = (
-        windows[..., model.config.knee_index, :] - model.input_mean[model.config.knee_index]
-    ) / model.input_std[model.config.knee_index]
+    if model.config.point_estimate:
+        return point_loss(model, windows, weights, inputs)
+    target = _normalised_target(model, windows)
     estimates = model.estimates(model.normalise(windows if inputs is None else inputs))  # (B, N, F, T, C)
     errors = ((estimates - target[:, None]) ** 2 * weights).sum(dim=(3, 4))  # (B, N, F)
     if not per_frame:
@@ -159,6 +177,29 @@ def window_loss(
     if best_of_n:
         return errors.min(dim=1).values.sum(dim=1).mean()
     return errors.sum(dim=2).mean()
+
+
+# The likelihood term's weight against the squared error: it trains the variance, and through the
+# shared encoder should not pull the mean.
+POINT_NLL_WEIGHT = 0.1
+
+
+def point_loss(
+    model: AEPM, windows: torch.Tensor, weights: torch.Tensor, inputs: torch.Tensor | None = None
+) -> torch.Tensor:
+    """A point model's loss: the weighted squared error of μ over every token (the published
+    estimate is μ) plus the Gaussian negative log-likelihood of the knee's error under σ², the
+    error held fixed, so that σ learns the error's size without moving μ."""
+    target = _normalised_target(model, windows)
+    mean, logvar, _ = model(model.normalise(windows if inputs is None else inputs))  # (B, F, T, C), (B, F, T, 1)
+    squared = (mean - target) ** 2
+    accuracy = (squared * weights).sum(dim=(1, 2, 3)).mean()
+    knee = model.config.knee_index
+    frame_weights = weights[:, knee, 0] / weights[:, knee, 0].sum()  # (F,)
+    knee_logvar = logvar[..., knee, 0]  # (B, F), one variance for the token's C channels
+    knee_squared = squared[..., knee, :].detach().sum(dim=-1)  # (B, F)
+    nll = 0.5 * (squared.shape[-1] * knee_logvar + knee_squared * torch.exp(-knee_logvar))
+    return accuracy + POINT_NLL_WEIGHT * (nll * frame_weights).sum(dim=1).mean()
 
 
 @torch.no_grad()

@@ -35,6 +35,7 @@ from imu_pose.recording import FORMATS, load_recording
 from imu_pose.rig import BUILTIN_RIGS
 from service.commands import add_commands
 from service.demo import run_demo
+from service.fold_commands import add_fold_commands
 from service.fusion_commands import add_datasets_flag, add_fusion_commands, add_hold_out_flag
 from service.rig_command import add_rig_commands
 
@@ -80,6 +81,7 @@ def _train(args: argparse.Namespace) -> int:
         hold_out_fold=args.hold_out_fold, ema_decay=args.ema, drop_path=args.drop_path,
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
         early_frame_weight=args.early_frame_weight, datasets=_datasets(args),
+        leave_out_fold=args.leave_out_fold, window_frames=args.window_frames, point_estimate=args.point_estimate,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -233,11 +235,23 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     fit.add_argument(
         "--early-frame-weight", type=float, default=_TRAIN_DEFAULTS.early_frame_weight,
-        help="loss weight of a sequence's first 24 frames (less than a window behind them)",
+        help="loss weight of a sequence's first frames, which see less than a window behind them",
     )  # fmt: skip
     fit.add_argument(
         "--perturb", action=argparse.BooleanOptionalAction, default=None,
         help="IMU-like input errors (default: on for the sensor presets, off for paper)",
+    )  # fmt: skip
+    fit.add_argument(
+        "--window-frames", type=int, default=_TRAIN_DEFAULTS.window_frames,
+        help="frames of context per estimate (25: the paper's 0.5 s; a span model's depth·(span-1)+1)",
+    )  # fmt: skip
+    fit.add_argument(
+        "--point-estimate", action="store_true",
+        help="publish the mean decoder's output, trained for accuracy, with the variance trained by likelihood",
+    )  # fmt: skip
+    fit.add_argument(
+        "--leave-out-fold", type=int, default=-1, choices=(-1, 0, 1, 2),
+        help="a person fold (aepm/splits.toml person_folds) whose people never train; -1: none",
     )  # fmt: skip
     add_hold_out_flag(fit)
     add_datasets_flag(fit)
@@ -288,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_commands(commands, FORMATS)
     add_fusion_commands(commands)
     add_rig_commands(commands)
+    add_fold_commands(commands)
     return parser
 
 

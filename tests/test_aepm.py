@@ -170,6 +170,16 @@ def test_reparameterised_samples_have_the_predicted_spread():
     torch.testing.assert_close(spread, torch.full((4,), 0.5), atol=1e-5, rtol=0)
 
 
+def test_a_point_models_samples_average_to_its_mean_with_its_spread():
+    mean = torch.randn(4, 25, 16, 3)
+    logvar = torch.full((4, 25, 16, 1), np.log(0.25))  # σ = 0.5
+    samples = torch.randn(4, 10, 25, 16, 3) * 7.0 + 3.0  # off-centre raw samples
+    estimates = reparameterise(mean, logvar, samples, per_frame=True, centred=True)
+    torch.testing.assert_close(estimates.mean(dim=1), mean, atol=1e-5, rtol=0)
+    torch.testing.assert_close(estimates.std(dim=1), torch.full((4, 25, 16, 3), 0.5), atol=1e-5, rtol=0)
+    assert not torch.allclose(reparameterise(mean, logvar, samples, per_frame=True).mean(dim=1), mean, atol=0.1)
+
+
 def _synthetic_h36m(root: Path) -> None:
     """Two training subjects' worth of small Human3.6M files: the right knee follows the left."""
     rng = np.random.default_rng(0)
@@ -187,9 +197,17 @@ def _synthetic_h36m(root: Path) -> None:
             (folder / f"walking_{take}.txt").write_text("\n".join(rows) + "\n")
 
 
+POINT = {"point_estimate": True}
+
+
 @pytest.mark.parametrize(
     ("ema_decay", "sequences"),
-    [(0.0, {}), (0.9, {}), (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4})],
+    [
+        (0.0, {}),
+        (0.9, {}),
+        (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4}),
+        (0.0, {"temporal_span": 8, "window_frames": 29, "sequence_frames": 40, "batch_size": 4} | POINT),
+    ],
 )
 def test_training_resumes_exactly_and_learns(tmp_path, ema_decay, sequences):
     _synthetic_h36m(tmp_path / "data")
@@ -212,6 +230,8 @@ def test_training_resumes_exactly_and_learns(tmp_path, ema_decay, sequences):
     assert model.config.knee_index == 2 and model.config.causal
     assert straight["best_epoch"] == 2  # the one best-of-N epoch, whatever stage one's validation gave
     assert model.config.temporal_span == sequences.get("temporal_span", 0)
+    assert model.config.n_frames == sequences.get("window_frames", 25)
+    assert model.config.point_estimate == sequences.get("point_estimate", False)
     saved = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
     assert ("averaged" in saved) == bool(ema_decay)
     if ema_decay:  # the moving average resumes exactly too, and it is what is validated and kept

@@ -4,7 +4,7 @@ import lzma
 
 import numpy as np
 
-from aepm.splits import copies_of_test_files, split_files
+from aepm.splits import N_PERSON_FOLDS, copies_of_test_files, person_fold_files, split_files
 from imu_pose.datasets import discover
 from imu_pose.expmap_skeletons import CMU_EXPMAP_SKELETON
 from imu_pose.textfile import read_text
@@ -62,6 +62,23 @@ def test_fold_subjects_leave_training_only_for_fold_models(data_root):
     assert not fold_train & (fold | calibration)  # a fold model sees neither group of subjects
     assert fold <= {f.path for f in split_files(data_root, "train", hold_out=True)}  # the shipped models do
     assert fold_train < {f.path for f in split_files(data_root, "train", hold_out=True)}
+
+
+def test_person_folds_are_disjoint_people_and_leave_training_only(data_root):
+    test = {f.path for f in split_files(data_root, "test")}
+    calibration = {f.path for f in split_files(data_root, "calibration")}
+    train = {f.path for f in split_files(data_root, "train", hold_out=True)}
+    people_seen: dict[str, int] = {}
+    for fold in range(N_PERSON_FOLDS):
+        files = person_fold_files(data_root, fold)
+        assert files and not {f.path for f in files} & (test | calibration)
+        for file in files:  # a person is in one fold only, across datasets (CMU's BVH and AMC alike)
+            assert people_seen.setdefault(_person(file), fold) == fold, _person(file)
+        left = {f.path for f in split_files(data_root, "train", hold_out=True, leave_out_fold=fold)}
+        assert left == train - {f.path for f in files}  # the fold's people and nothing else leave
+        assert split_files(data_root, "test", leave_out_fold=fold) == split_files(data_root, "test")
+    assert {"h36m S1", "h36m S6", "h36m S7", "h36m S8", "h36m S9", "bandai2 actor A"} <= set(people_seen)
+    assert "bandai2 actor B" not in people_seen and "h36m S11" not in people_seen  # target and calibration groups
 
 
 NEW_DATASETS = ("cmu_amc", "hdm05", "bandai2")

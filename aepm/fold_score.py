@@ -1,0 +1,62 @@
+"""Scores of a model on the people of one leave-people-out fold: the figures recipes are chosen by.
+
+A fold model (``kneestream train --leave-out-fold K``) never trained on fold K's people; this
+scores its mean estimate of the right-knee flexion on them with the last-frame protocol, from the
+recordings' joint angles (the IMU front end adds about 0.1 deg on Human3.6M, docs/results). Every
+recording weighs alike within its category, every category alike within its dataset, as the S5
+tables do: a dataset's figure is the mean over its categories of the mean RMSE of their files.
+"""
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from aepm.evaluate import estimate_track
+from aepm.model import AEPM
+from aepm.splits import person_fold_files
+from aepm.windows import track_from_file
+
+
+def fold_errors_deg(
+    models: list[AEPM], preset: str, data_root: str | Path, fold: int, datasets: tuple[str, ...]
+) -> dict[str, dict[str, list[float]]]:
+    """Per dataset and category, the flexion RMSE (deg) of each of fold ``fold``'s recordings; with
+    several models (an ensemble) their mean estimates are averaged."""
+    errors: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for file in person_fold_files(data_root, fold, datasets):
+        track = track_from_file(file, preset)
+        if any(len(track.tokens) < m.config.n_frames for m in models):
+            continue
+        # Models of different context score different first frames: all from the longest's first.
+        first = max(m.config.n_frames for m in models)
+        with torch.no_grad():
+            estimates = [(estimate_track(m, track, preset), first - m.config.n_frames) for m in models]
+        truth = estimates[0][0].truth_deg[estimates[0][1] :]
+        error = np.mean([e.mean_deg[skip:] for e, skip in estimates], axis=0) - truth
+        errors[file.dataset][file.category].append(float(np.sqrt(np.mean(error**2))))
+    return errors
+
+
+def summarise(errors: dict[str, dict[str, list[float]]]) -> dict:
+    """Per dataset: the mean over categories, the walking and running categories where present,
+    and the per-category means."""
+    summary: dict[str, dict] = {}
+    for dataset, by_category in sorted(errors.items()):
+        categories = {c: float(np.mean(v)) for c, v in sorted(by_category.items())}
+        entry: dict = {"mean_over_categories_deg": float(np.mean(list(categories.values())))}
+        for name in ("walking", "running"):
+            matching = [v for c, v in categories.items() if name in c and "together" not in c and "dog" not in c]
+            if matching:
+                entry[f"{name}_deg"] = float(np.mean(matching))
+        entry["files"] = sum(len(v) for v in by_category.values())
+        entry["categories"] = categories
+        summary[dataset] = entry
+    return summary
+
+
+def write_report(summary: dict, out: Path, **context: object) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({**context, "datasets": summary}, indent=2) + "\n")

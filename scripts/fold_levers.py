@@ -1,0 +1,112 @@
+"""The levers of the accuracy issue on the leave-people-out folds: train each recipe per fold and
+seed with a short fixed schedule, score it on the fold's people, and print the lever table.
+
+    python scripts/fold_levers.py run [--recipes A,B] [--folds 0] [--seeds 0,1,2]   # resumes
+    python scripts/fold_levers.py table [--folds 0]                                 # markdown
+
+A run's folder is ``training/levers/<recipe>-f<fold>-s<seed>/``: the trainer's checkpoint (until the
+run is finished), metrics, summary, and ``fold-score.json``. Nothing here reads a test person.
+"""
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LEVERS = ROOT / "training" / "levers"
+
+# The short schedule every lever is compared on: 6 epochs of 65,536 windows, best-of-N from the
+# 5th, the calibration subjects out (as every shipped model), one thread. A span model of the
+# shipped `full-stream` shape unless the recipe says otherwise.
+SCHEDULE = ["--sensors", "full", "--epochs", "6", "--stage-two-epoch", "4", "--patience", "99",
+            "--windows-per-epoch", "65536", "--hold-out-calibration", "--threads", "1"]  # fmt: skip
+SPAN_7 = ["--temporal-span", "7", "--sequence-frames", "32", "--batch-size", "64"]
+# Sequences of 96 frames give 40 windows each: 16 a step keeps about the frames of a step of SPAN_7.
+GAIT_CYCLE = ["--temporal-span", "15", "--window-frames", "57", "--sequence-frames", "96", "--batch-size", "16",
+              "--windows-per-epoch", "81920"]  # fmt: skip
+RECIPES: dict[str, tuple[str, list[str]]] = {
+    "shipped-data": ("the shipped full-stream recipe on the shipped folders", [*SPAN_7, "--datasets", "shipped"]),
+    "more-people": ("+ cmu_amc and bandai2 (the default folders)", SPAN_7),
+    "gait-cycle": ("+ more people, 57-frame context (1.1 s, span 15)", GAIT_CYCLE),
+}
+
+
+def run_dir(recipe: str, fold: int, seed: int) -> Path:
+    return LEVERS / f"{recipe}-f{fold}-s{seed}"
+
+
+EPOCHS = int(SCHEDULE[SCHEDULE.index("--epochs") + 1])
+
+
+def _finished(folder: Path) -> bool:
+    summary = folder / "summary.json"
+    return summary.exists() and json.loads(summary.read_text())["epoch"] >= EPOCHS
+
+
+def run(recipes: list[str], folds: list[int], seeds: list[int]) -> None:
+    kneestream = [sys.executable, "-m", "service.cli"]
+    for seed in seeds:
+        for fold in folds:
+            for recipe in recipes:
+                folder = run_dir(recipe, fold, seed)
+                if not _finished(folder):
+                    args = [*SCHEDULE, *RECIPES[recipe][1], "--leave-out-fold", str(fold), "--seed", str(seed)]
+                    subprocess.run([*kneestream, "train", *args, "--run-dir", str(folder)], check=True, cwd=ROOT)
+                report = folder / "fold-score.json"
+                if not report.exists():
+                    score = ["fold-score", "--weights", str(folder / "best.pt"), "--fold", str(fold)]
+                    subprocess.run([*kneestream, *score, "--report", str(report)], check=True, cwd=ROOT)
+                (folder / "checkpoint.pt").unlink(missing_ok=True)  # finished: summary, metrics, best.pt stay
+
+
+def _figures(report: Path) -> dict[str, float]:
+    datasets = json.loads(report.read_text())["datasets"]
+    figures = {f"{d} mean": e["mean_over_categories_deg"] for d, e in datasets.items()}
+    figures.update({f"{d} walking": e["walking_deg"] for d, e in datasets.items() if "walking_deg" in e})
+    figures.update({f"{d} running": e["running_deg"] for d, e in datasets.items() if "running_deg" in e})
+    return figures
+
+
+def table(folds: list[int]) -> str:
+    lines = []
+    for fold in folds:
+        rows = {}
+        for recipe in RECIPES:
+            reports = sorted(LEVERS.glob(f"{recipe}-f{fold}-s*/fold-score.json"))
+            if reports:
+                rows[recipe] = [_figures(r) for r in reports]
+        if not rows:
+            continue
+        columns = sorted({c for runs in rows.values() for figures in runs for c in figures})
+        lines += [f"Fold {fold} (flexion RMSE deg, mean ± sd over seeds, seeds in brackets):", "",
+                  "| recipe | " + " | ".join(columns) + " |", "|---|" + "---:|" * len(columns)]  # fmt: skip
+        for recipe, runs in rows.items():
+            cells = []
+            for column in columns:
+                values = [f[column] for f in runs if column in f]
+                spread = f" ± {statistics.stdev(values):.2f}" if len(values) > 1 else ""
+                cells.append(f"{statistics.mean(values):.2f}{spread} ({len(values)})" if values else "–")
+            lines.append(f"| {recipe}: {RECIPES[recipe][0]} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("action", choices=("run", "table"))
+    parser.add_argument("--recipes", default=",".join(RECIPES))
+    parser.add_argument("--folds", default="0")
+    parser.add_argument("--seeds", default="0,1,2")
+    args = parser.parse_args()
+    folds = [int(f) for f in args.folds.split(",")]
+    if args.action == "run":
+        run(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")])
+    else:
+        print(table(folds))
+
+
+if __name__ == "__main__":
+    main()

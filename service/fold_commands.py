@@ -1,0 +1,35 @@
+"""``kneestream fold-score``: a model (or an ensemble) scored on the people of one leave-people-out
+fold it never trained on, the figure recipes are chosen by (aepm/fold_score.py)."""
+
+import argparse
+from pathlib import Path
+
+from aepm.fold_score import fold_errors_deg, summarise, write_report
+from aepm.splits import N_PERSON_FOLDS
+from aepm.train import DEFAULT_DATASETS, parse_datasets
+from aepm.weights import load_model, sha256
+from imu_pose.datasets import require_data_root
+
+
+def _fold_score(args: argparse.Namespace) -> int:
+    datasets = parse_datasets(args.datasets) if args.datasets else DEFAULT_DATASETS
+    models = [load_model(path) for path in args.weights]
+    errors = fold_errors_deg(models, args.sensors, require_data_root(args.data), args.fold, datasets)
+    summary = summarise(errors)
+    write_report(summary, args.report, fold=args.fold, sensors=args.sensors,
+                 weights=[{"file": p.name, "sha256": sha256(p)} for p in args.weights])  # fmt: skip
+    for dataset, entry in summary.items():
+        extra = "".join(f", {k[:-4]} {v:.2f}" for k, v in entry.items() if k in ("walking_deg", "running_deg"))
+        print(f"{dataset}: {entry['mean_over_categories_deg']:.2f} deg over categories{extra} ({entry['files']} files)")
+    return 0
+
+
+def add_fold_commands(commands: argparse._SubParsersAction) -> None:
+    score = commands.add_parser("fold-score", help="score models on a leave-people-out fold they never trained on")
+    score.add_argument("--weights", type=Path, nargs="+", required=True, help="one model, or an ensemble's")
+    score.add_argument("--fold", type=int, required=True, choices=range(N_PERSON_FOLDS))
+    score.add_argument("--sensors", default="full", choices=("full", "sparse8", "legs4"))
+    score.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
+    score.add_argument("--datasets", help="as for train (default: all but hdm05)")
+    score.add_argument("--report", type=Path, required=True, help="OUT.json")
+    score.set_defaults(run=_fold_score)
