@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from aepm.ensemble import AEPMEnsemble, members_of
 from aepm.model import AEPM
 from aepm.windows import TokenTrack, flexion_from_knee_token, knee_euler_from_token
 
@@ -79,11 +80,18 @@ def _along_sequence(model: AEPM, tokens: torch.Tensor, chunk_frames: int = 128, 
 
 
 @torch.no_grad()
-def estimate_track(model: AEPM, track: TokenTrack, preset: str, batch_size: int = 1024) -> TrackEstimate:
+def estimate_track(model: AEPM | AEPMEnsemble, track: TokenTrack, preset: str, batch_size: int = 1024) -> TrackEstimate:
+    """Last-frame estimates of one track; an ensemble's members' samples pooled (K·N)."""
     n_frames, knee = model.config.n_frames, model.config.knee_index
     tokens = torch.from_numpy(track.tokens)  # (F, T, C)
     along = bool(model.config.temporal_span)  # a frame sees no further back than its window
-    knees = _along_sequence(model, tokens) if along else _windows_last_frames(model, tokens, batch_size)
+    knees = torch.cat(
+        [
+            _along_sequence(m, tokens) if along else _windows_last_frames(m, tokens, batch_size)
+            for m in members_of(model)
+        ],
+        dim=1,
+    )  # (F', K·N, C)
     knee_samples = knees.numpy().transpose(1, 0, 2)  # (N, F', C)
     truth_tokens = track.tokens[n_frames - 1 :, knee]
     samples = flexion_from_knee_token(knee_samples, preset)

@@ -20,6 +20,7 @@ import onnxruntime
 import torch
 from torch import nn
 
+from aepm.ensemble import AEPMEnsemble
 from aepm.model import AEPM
 from aepm.next_frame import NextFrameStep
 
@@ -144,3 +145,51 @@ class WindowEstimator:
             values = np.concatenate([p.values for p in prefixes], axis=1)
         samples, new_keys, new_values = self._next(frames, keys, values)
         return samples, keys, values, new_keys, new_values
+
+
+class EnsemblePrefix:
+    """The members' ``Prefix`` of one window, in member order."""
+
+    def __init__(self, members: list[Prefix]) -> None:
+        self.members = members
+
+
+class EnsembleEstimator:
+    """``WindowEstimator``'s calls over an ensemble's members: each member's serving path, their
+    (B, N, C) samples pooled to (B, K·N, C), as ``estimate_track`` pools them. Its cost is the
+    members' together."""
+
+    def __init__(self, ensemble: AEPMEnsemble) -> None:
+        self.members = [WindowEstimator(m) for m in ensemble.members]
+        self.shape, self.streams = self.members[0].shape, self.members[0].streams
+
+    def __call__(self, window: np.ndarray) -> np.ndarray:
+        return self.batch(window[None])[0]
+
+    def batch(self, windows: np.ndarray) -> np.ndarray:
+        return np.concatenate([m.batch(windows) for m in self.members], axis=1)
+
+    def prefixes(self, prefixes: np.ndarray) -> list[EnsemblePrefix]:
+        per_member = [m.prefixes(prefixes) for m in self.members]  # K lists of B
+        return [EnsemblePrefix(list(window)) for window in zip(*per_member, strict=True)]
+
+    def next_frames(self, frames: np.ndarray, prefixes: list[EnsemblePrefix]) -> np.ndarray:
+        parts = [m.next_frames(frames, [p.members[k] for p in prefixes]) for k, m in enumerate(self.members)]
+        return np.concatenate(parts, axis=1)
+
+    def stream_frames(
+        self, frames: np.ndarray, prefixes: list[EnsemblePrefix]
+    ) -> tuple[np.ndarray, list[EnsemblePrefix]]:
+        parts = [m.stream_frames(frames, [p.members[k] for p in prefixes]) for k, m in enumerate(self.members)]
+        following = [EnsemblePrefix(list(window)) for window in zip(*(after for _, after in parts), strict=True)]
+        return np.concatenate([samples for samples, _ in parts], axis=1), following
+
+
+def serving_estimator(model: AEPM | AEPMEnsemble) -> WindowEstimator | EnsembleEstimator:
+    """The serving path of a model, or of an ensemble's members together."""
+    return EnsembleEstimator(model) if isinstance(model, AEPMEnsemble) else WindowEstimator(model)
+
+
+# What the service holds of either kind, one model or an ensemble.
+KneeEstimator = WindowEstimator | EnsembleEstimator
+AnyPrefix = Prefix | EnsemblePrefix

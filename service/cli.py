@@ -35,8 +35,8 @@ from imu_pose.recording import FORMATS, load_recording
 from imu_pose.rig import BUILTIN_RIGS
 from service.commands import add_commands
 from service.demo import run_demo
-from service.fold_commands import add_fold_commands
 from service.fusion_commands import add_datasets_flag, add_fusion_commands, add_hold_out_flag
+from service.model_commands import add_model_commands
 from service.rig_command import add_rig_commands
 
 _TRAIN_DEFAULTS = TrainSettings()
@@ -302,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_commands(commands, FORMATS)
     add_fusion_commands(commands)
     add_rig_commands(commands)
-    add_fold_commands(commands)
+    add_model_commands(commands)
     return parser
 
 

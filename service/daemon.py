@@ -41,8 +41,9 @@ import numpy as np
 import torch
 import zenoh
 
+from aepm.ensemble import AEPMEnsemble
 from aepm.model import AEPM
-from aepm.serving import WindowEstimator
+from aepm.serving import serving_estimator
 from aepm.windows import MODEL_RATE_HZ
 from fusion.calibrated import SourceEstimate as RawEstimate
 from fusion.thigh import ThighEstimator, ThighRegressor
@@ -100,7 +101,7 @@ class Daemon:
     def __init__(
         self,
         settings: ServeSettings,
-        model: AEPM,
+        model: AEPM | AEPMEnsemble,
         thigh: ThighRegressor | None = None,
         calibrations: SourceCalibrations | None = None,
     ) -> None:
@@ -110,7 +111,7 @@ class Daemon:
         torch.set_num_threads(1)
         self.preset = PRESETS[settings.sensors]
         self.any_device = settings.served == ["*"]
-        self.estimator = WindowEstimator(model)  # built once: new calibrations reuse them
+        self.estimator = serving_estimator(model)  # built once: new calibrations reuse them
         compile_live_kernels()
         self.thigh_estimator = ThighEstimator(thigh) if thigh else None
         self.devices: dict[str, DeviceState] = {}

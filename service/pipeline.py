@@ -32,9 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aepm.ensemble import AEPMEnsemble
 from aepm.evaluate import MIN_STD_DEG
 from aepm.model import AEPM
-from aepm.serving import Prefix, WindowEstimator
+from aepm.serving import AnyPrefix, KneeEstimator, serving_estimator
 from aepm.windows import MODEL_RATE_HZ, flexion_from_knee_token
 from fusion.calibrated import CalibratedFusion
 from fusion.calibrated import SourceEstimate as RawEstimate
@@ -70,7 +71,7 @@ class PendingFrame:
     window: np.ndarray | None  # (F, T, C) AEPM's input; None when a sensor of the preset is silent
     thigh_window: np.ndarray | None  # (W, 3) the thigh estimator's; None without it or its sensor
     received_s: float  # arrival (perf_counter) of the message that completed the frame
-    prefix: Prefix | None = None  # AEPM's work on the window's first frames, done before it came
+    prefix: AnyPrefix | None = None  # AEPM's work on the window's first frames, done before it came
     index: int = -1  # on the model-rate grid; -1 for a prediction between model frames
     thigh_in_gait: bool = False  # whether the thigh moves as in gait (fusion.gait)
 
@@ -79,9 +80,9 @@ class DevicePipeline:
     def __init__(
         self,
         settings: PipelineSettings,
-        model: AEPM,
+        model: AEPM | AEPMEnsemble,
         thigh: ThighEstimator | None = None,
-        estimator: WindowEstimator | None = None,
+        estimator: KneeEstimator | None = None,
         calibrations: SourceCalibrations | None = None,
         calibration: Calibration | None = None,
     ) -> None:
@@ -102,7 +103,7 @@ class DevicePipeline:
             self.preset.segments, settings.imu_rate_hz, protocol_start_s=settings.protocol_start_s,
             use_mag=settings.use_mag, calibration=calibration,
         )  # fmt: skip
-        self.estimator = estimator or WindowEstimator(model)
+        self.estimator = estimator or serving_estimator(model)
         self.thigh = thigh
         sources = ("aepm", "thigh") if thigh else ("aepm",)
         self.fusion = CalibratedFusion(FusionSettings(sources=sources), calibrations)
@@ -111,7 +112,7 @@ class DevicePipeline:
         self.thigh_gait = ThighGaitDetector(GaitSettings(), MODEL_RATE_HZ)
         self.next_frame = 0  # index on the model-rate grid
         self._window_end = -1  # the index of the window's newest frame
-        self._prefix: tuple[int, Prefix] | None = None  # for the frame of that index
+        self._prefix: tuple[int, AnyPrefix] | None = None  # for the frame of that index
         self.frames_from_prefix = 0  # frames whose AEPM window was finished from its last frame
         self.prefixes_made = 0  # prefixes computed between frames (a span model's frames give their own)
         self.last_t_s = dict.fromkeys(self.preset.segments, -math.inf)
@@ -221,7 +222,7 @@ class DevicePipeline:
             return None
         return np.stack(list(self.window)[-(n_frames - 1) :])
 
-    def set_prefix(self, prefix: Prefix) -> None:
+    def set_prefix(self, prefix: AnyPrefix) -> None:
         """The ``Prefix`` of :meth:`prefix_wanted`'s frames, for the next frame."""
         self._prefix = (self.next_frame, prefix)
         self.prefixes_made += 1
@@ -231,7 +232,7 @@ class DevicePipeline:
         frame: PendingFrame,
         samples: np.ndarray | None,
         thigh: RawEstimate | None,
-        following: Prefix | None = None,
+        following: AnyPrefix | None = None,
     ) -> KneeEstimate | None:
         """The frame's estimate from AEPM's (N, C) knee-token samples (None without a window) and the
         thigh estimator's (None without its window); None before the first frame with either.
@@ -267,14 +268,14 @@ def _message(estimate: RawEstimate | None) -> SourceEstimate | None:
 
 
 def aepm_samples(
-    estimator: WindowEstimator, frames: list[PendingFrame]
-) -> tuple[dict[int, np.ndarray], dict[int, Prefix]]:
+    estimator: KneeEstimator, frames: list[PendingFrame]
+) -> tuple[dict[int, np.ndarray], dict[int, AnyPrefix]]:
     """AEPM's (N, C) samples of every frame with a window, by position in ``frames`` (of any
     devices), in one pass each: from the window's last frame where its prefix was computed before
     it came, else from the whole window. With a span model, also each frame's prefix of its next
     window (for :meth:`DevicePipeline.finish`): past its first window, a stream needs no other."""
     samples: dict[int, np.ndarray] = {}
-    following: dict[int, Prefix] = {}
+    following: dict[int, AnyPrefix] = {}
     nexts = [k for k, f in enumerate(frames) if f.window is not None and f.prefix is not None]
     wholes = [k for k, f in enumerate(frames) if f.window is not None and f.prefix is None]
     if nexts:
@@ -291,7 +292,9 @@ def aepm_samples(
     return samples, following
 
 
-def prefixes_wanted(estimator: WindowEstimator, pipelines: list[DevicePipeline]) -> list[tuple[DevicePipeline, Prefix]]:
+def prefixes_wanted(
+    estimator: KneeEstimator, pipelines: list[DevicePipeline]
+) -> list[tuple[DevicePipeline, AnyPrefix]]:
     """AEPM's work on the next frames' windows that needs no new sample, in one pass for every
     pipeline that wants it: done between frames, the next frame waits only for what its own
     samples add. The caller hands each pipeline its prefix (:meth:`DevicePipeline.set_prefix`)."""

@@ -8,11 +8,12 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from aepm.ensemble import AEPMEnsemble, save_ensemble
 from aepm.evaluate import TrackEstimate, estimate_track, score
 from aepm.model import AEPM, AEPMConfig, reparameterise
 from aepm.next_frame import NextFrameStep
 from aepm.reference import reference_forward
-from aepm.serving import WindowEstimator
+from aepm.serving import EnsembleEstimator, WindowEstimator, serving_estimator
 from aepm.train import ALL_DATASETS, TrainSettings, _comparable, _with_defaults, loss_weights, train, window_loss
 from aepm.weights import load_model
 from aepm.windows import TokenTrack
@@ -394,6 +395,40 @@ def test_a_span_model_serves_a_stream_one_frame_at_a_time():
                                serve.batch(tokens[:, :25]), atol=1e-5)  # fmt: skip
     with pytest.raises(ValueError, match="span model"):
         WindowEstimator(_random_causal_model(11, True)).stream_frames(tokens[:, 24], prefixes)
+
+
+def test_an_ensemble_pools_its_members_samples_in_evaluation_and_serving(tmp_path):
+    members = [_random_causal_model(seed, True, 7) for seed in (21, 22)]
+    paths = []
+    for k, member in enumerate(members):
+        paths.append(tmp_path / f"member{k}.pt")
+        torch.save({"config": member.config.as_dict(), "model": member.state_dict()}, paths[-1])
+    save_ensemble(paths, tmp_path / "ensemble.pt")
+    ensemble = load_model(tmp_path / "ensemble.pt")
+    assert isinstance(ensemble, AEPMEnsemble) and ensemble.config == members[0].config
+    tokens = np.random.default_rng(2).normal(size=(60, 16, 3)).astype(np.float32) * 0.3
+    track = TokenTrack("random", "random", tokens, np.zeros(60))
+    pooled = estimate_track(ensemble, track, "full")
+    apart = [estimate_track(m, track, "full") for m in members]
+    np.testing.assert_allclose(pooled.samples_deg, np.concatenate([e.samples_deg for e in apart]), atol=1e-4)
+    assert pooled.samples_deg.shape[0] == 20  # K·N
+    serve = serving_estimator(ensemble)
+    assert isinstance(serve, EnsembleEstimator) and serve.streams
+    streams = np.stack([tokens, tokens[::-1].copy()])  # two devices
+    prefixes = serve.prefixes(streams[:, :24])
+    for end in range(25, 40):
+        samples, prefixes = serve.stream_frames(streams[:, end - 1], prefixes)
+        np.testing.assert_allclose(samples, serve.batch(streams[:, end - 25 : end]), atol=1e-5)
+        flexion = Rotation.from_rotvec(samples[0]).as_euler("XZY", degrees=True)[:, 0]
+        np.testing.assert_allclose(flexion, pooled.samples_deg[:, end - 25], atol=1e-3)
+    with pytest.raises(ValueError, match="share one config"):
+        save_ensemble([paths[0], _saved(tmp_path, _random_causal_model(23, True))], tmp_path / "mixed.pt")
+
+
+def _saved(folder: Path, model: AEPM) -> Path:
+    path = folder / "other.pt"
+    torch.save({"config": model.config.as_dict(), "model": model.state_dict()}, path)
+    return path
 
 
 def test_a_run_made_before_the_datasets_setting_resumes_with_datasets_shipped():

@@ -1,9 +1,11 @@
-"""``kneestream fold-score``: a model (or an ensemble) scored on the people of one leave-people-out
-fold it never trained on, the figure recipes are chosen by (aepm/fold_score.py)."""
+"""Commands about choosing and assembling models: ``kneestream fold-score`` (models scored on the
+people of a leave-people-out fold they never trained on, the figure recipes are chosen by:
+aepm/fold_score.py) and ``kneestream ensemble`` (one weights file of several seeds' models)."""
 
 import argparse
 from pathlib import Path
 
+from aepm.ensemble import save_ensemble
 from aepm.fold_score import fold_errors_deg, summarise, write_report
 from aepm.splits import N_PERSON_FOLDS
 from aepm.train import DEFAULT_DATASETS, parse_datasets
@@ -24,7 +26,13 @@ def _fold_score(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_fold_commands(commands: argparse._SubParsersAction) -> None:
+def _ensemble(args: argparse.Namespace) -> int:
+    save_ensemble(args.members, args.out)
+    print(f"written: {args.out} ({len(args.members)} members)")
+    return 0
+
+
+def add_model_commands(commands: argparse._SubParsersAction) -> None:
     score = commands.add_parser("fold-score", help="score models on a leave-people-out fold they never trained on")
     score.add_argument("--weights", type=Path, nargs="+", required=True, help="one model, or an ensemble's")
     score.add_argument("--fold", type=int, required=True, choices=range(N_PERSON_FOLDS))
@@ -33,3 +41,7 @@ def add_fold_commands(commands: argparse._SubParsersAction) -> None:
     score.add_argument("--datasets", help="as for train (default: all but hdm05)")
     score.add_argument("--report", type=Path, required=True, help="OUT.json")
     score.set_defaults(run=_fold_score)
+    ensemble = commands.add_parser("ensemble", help="one weights file of models of one shape, their samples pooled")
+    ensemble.add_argument("members", type=Path, nargs="+", help="best.pt files of one recipe's seeds")
+    ensemble.add_argument("--out", type=Path, required=True)
+    ensemble.set_defaults(run=_ensemble)
