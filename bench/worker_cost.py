@@ -14,6 +14,7 @@ starts from.
 
     python bench/worker_cost.py                                     # the shipped full (window) model
     python bench/worker_cost.py --weights aepm/weights/full-stream.pt [--real-time]
+    python bench/worker_cost.py --weights ensemble.pt          # an ensemble (kneestream ensemble): its members together
 """
 
 import argparse
@@ -25,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from aepm.serving import WindowEstimator
+from aepm.serving import serving_estimator
 from aepm.weights import default_weights, load_model
 from fusion.calibrated import SourceEstimate
 from fusion.thigh import ThighEstimator
@@ -47,7 +48,7 @@ def main() -> None:
     torch.set_num_threads(1)
     weights, thigh_weights = args.weights or default_weights("full"), default_thigh_weights()
     model, thigh = load_model(weights), ThighEstimator(load_thigh(thigh_weights))
-    estimator = WindowEstimator(model)
+    estimator = serving_estimator(model)
     root = default_data_root() or sys.exit(NO_SHARED_DATA)
     recording, suit = walk_suit(root / "h36m/S5/walking_1.txt.xz", round(args.seconds * 50))
     messages = [m for m in replay_messages("bench", suit, recording, 2) if "/imu/" in m.key]

@@ -1,0 +1,69 @@
+"""What the accuracy levers cost the serving path: one span-model frame per device, by model shape.
+
+For each shape (the shipped `full-stream`: span 7 over a 25-frame window; a gait cycle of context:
+span 15 over 57 frames; a point model; an ensemble of three shipped-shape seeds) a model with
+random weights (the cost does not depend on them) streams frames for 1 and 8 devices through
+``aepm.serving``; prints the median and 99th percentile per call. Run it with nothing else on the
+machine for absolute figures; the shapes are measured in one run, so their ratios hold either way.
+
+    python bench/lever_cost.py [--frames 2000]
+"""
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from aepm.ensemble import AEPMEnsemble
+from aepm.model import AEPM, AEPMConfig
+from aepm.serving import serving_estimator
+from imu_pose.presets import PRESETS
+
+FULL = PRESETS["full"]
+SHAPES: dict[str, tuple[dict, int]] = {
+    "full-stream (span 7, 25 frames)": ({"temporal_span": 7}, 1),
+    "gait cycle (span 15, 57 frames)": ({"temporal_span": 15, "n_frames": 57}, 1),
+    "point model (span 7)": ({"temporal_span": 7, "point_estimate": True}, 1),
+    "ensemble of 3 (span 7)": ({"temporal_span": 7}, 3),
+}
+
+
+def _model(options: dict, members: int) -> AEPM | AEPMEnsemble:
+    config = AEPMConfig(n_tokens=FULL.n_tokens, knee_index=FULL.knee_index, n_heads=2, causal=True, **options)
+    models = []
+    for seed in range(members):
+        torch.manual_seed(seed)
+        models.append(AEPM(config).eval())
+    return models[0] if members == 1 else AEPMEnsemble(models)
+
+
+def stream_cost_ms(options: dict, members: int, devices: int, frames: int) -> tuple[float, float]:
+    model = _model(options, members)
+    serve = serving_estimator(model)
+    n_frames = model.config.n_frames
+    tokens = np.random.default_rng(0).normal(0, 0.3, (devices, n_frames + frames, FULL.n_tokens, 3)).astype(np.float32)
+    prefixes = serve.prefixes(tokens[:, : n_frames - 1])
+    times = []
+    for end in range(n_frames, n_frames + frames):
+        start = time.perf_counter()
+        _, prefixes = serve.stream_frames(tokens[:, end - 1], prefixes)
+        times.append(time.perf_counter() - start)
+    kept = np.array(times[frames // 5 :]) * 1e3  # the first fifth warms up
+    return float(np.median(kept)), float(np.percentile(kept, 99))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=2000)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print("| shape | 1 device: median / p99 ms | 8 devices: median / p99 ms |\n|---|---:|---:|")
+    for name, (options, members) in SHAPES.items():
+        one = stream_cost_ms(options, members, 1, args.frames)
+        eight = stream_cost_ms(options, members, 8, args.frames)
+        print(f"| {name} | {one[0]:.3f} / {one[1]:.3f} | {eight[0]:.3f} / {eight[1]:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
