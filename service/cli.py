@@ -33,9 +33,11 @@ from imu_pose.noise import NOISE_PROFILES
 from imu_pose.orientation import OrientationSettings
 from imu_pose.recording import FORMATS, load_recording
 from imu_pose.rig import BUILTIN_RIGS
+from service.cockpit import add_cockpit_commands
 from service.commands import add_commands
 from service.demo import run_demo
 from service.fusion_commands import add_datasets_flag, add_fusion_commands, add_hold_out_flag
+from service.recording.commands import add_evaluate_flags, evaluate_recording, inspect_recording, is_recording
 from service.rig_command import add_rig_commands
 
 _TRAIN_DEFAULTS = TrainSettings()
@@ -48,6 +50,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _inspect(args: argparse.Namespace) -> int:
+    if is_recording(args.file):
+        return inspect_recording(args)
+    if args.format is None:
+        raise ValueError("--format is needed for a mocap file")
     known = describe(args.file)
     rate_hz = known.rate_hz if known else None
     recording = load_recording(args.file, args.format, args.rig, rate_hz=rate_hz, asf=args.asf)
@@ -118,6 +124,10 @@ def _track(path: Path, args: argparse.Namespace) -> TokenTrack:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    if args.recording:
+        return evaluate_recording(args)
+    if not args.data or args.format is None:
+        raise ValueError("DATA and --format are needed, or --recording")
     if args.estimator != "aepm" and args.sensors == "paper":
         raise ValueError(f"--estimator {args.estimator} needs a sensor preset (full, sparse8 or legs4), not paper")
     weights = args.weights or default_weights(args.sensors)
@@ -190,8 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     inspect = commands.add_parser("inspect", help="what a recording holds: rate, frames, segments, knee range")
-    inspect.add_argument("file", type=Path)
-    inspect.add_argument("--format", required=True, choices=FORMATS)
+    inspect.add_argument("file", type=Path, help="a mocap file, or a session.mcap")
+    inspect.add_argument("--format", choices=FORMATS, help="the mocap file's format")
     inspect.add_argument("--rig", help=_RIG_HELP)
     inspect.add_argument("--asf", type=Path, help="an AMC's skeleton file (default: the ASF beside it)")
     inspect.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -244,8 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")
-    evaluate.add_argument("data", nargs="+", type=Path, help="files or folders")
-    evaluate.add_argument("--format", required=True, choices=FORMATS)
+    evaluate.add_argument("data", nargs="*", type=Path, help="files or folders")
+    evaluate.add_argument("--format", choices=FORMATS)
     evaluate.add_argument("--rig", help=_RIG_HELP)
     evaluate.add_argument(
         "--input", default="angles", choices=("angles", "imu"), help="mocap joint angles, or synthetic IMUs"
@@ -263,6 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--weights", type=Path, help="default: the shipped model of the preset")
     evaluate.add_argument("--report", type=Path, required=True, help="OUT.json (a .md table goes beside it)")
     evaluate.add_argument("--figures", type=Path, help="folder for the per-file PNGs (default: beside the report)")
+    add_evaluate_flags(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
     attention = commands.add_parser("attention", help="where the masked knee looks: spatial attention per layer")
@@ -288,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_commands(commands, FORMATS)
     add_fusion_commands(commands)
     add_rig_commands(commands)
+    add_cockpit_commands(commands)
     return parser
 
 

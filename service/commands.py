@@ -21,8 +21,10 @@ from imu_pose.presets import PRESETS
 from imu_pose.recording import load_recording
 from imu_pose.rig import BUILTIN_RIGS
 from imu_pose.synthetic import synthesize
+from service.cockpit import add_serve_flags, start_beside_daemon
 from service.daemon import Daemon
 from service.listen import Listener
+from service.recording.commands import is_recording, replay_recordings
 from service.replay import publish, replay_messages
 from service.settings import DEFAULT_LISTEN, load_settings
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
@@ -66,6 +68,7 @@ def run_serve(args: argparse.Namespace) -> int:
         ))  # fmt: skip
     stop = _stop_on_signals()
     daemon = Daemon(settings, model, thigh, calibrations)
+    beside = start_beside_daemon(args, daemon.session, settings.served)  # recording, live view
     # What exists now (the models, the libraries, Zenoh's session) lives as long as the process:
     # out of the collector's sight, no full collection of it (0.1 s of some 240,000 objects) can
     # stall the worker in mid-frame.
@@ -73,6 +76,8 @@ def run_serve(args: argparse.Namespace) -> int:
     try:
         _wait(stop)
     finally:
+        for close in beside:
+            close()
         daemon.close()
     return 0
 
@@ -87,6 +92,8 @@ def run_replay(args: argparse.Namespace) -> int:
             raise ValueError(
                 f"no kneestream serve for device {args.device!r} answered within 20 s (--no-wait to send anyway)"
             )
+        if is_recording(args.mocap[0]):
+            return replay_recordings(session, args, stop)
         for path in args.mocap:
             known = describe(path)
             file_format, rig = (known.format, known.rig) if known and args.rig is None else (args.format, args.rig)
@@ -137,10 +144,11 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     serve.add_argument("--connect", action="append", help="Zenoh endpoint to connect to (repeatable)")
     serve.add_argument("--state-dir", type=Path, help="keep calibrations here: a restart resumes on them")
     serve.add_argument("--output-rate", choices=("model", "imu"), help="estimates at 50 Hz, or at the IMU rate")
+    add_serve_flags(serve)
     serve.set_defaults(run=run_serve)
 
     replay = commands.add_parser("replay", help="publish a synthetic IMU suit made from mocap")
-    replay.add_argument("mocap", nargs="+", type=Path)
+    replay.add_argument("mocap", nargs="+", type=Path, help="mocap files, or session.mcap recordings")
     replay.add_argument("--format", choices=formats, default="bvh")
     replay.add_argument("--rig", help=f"BVH or AMC rig: a built-in name ({', '.join(BUILTIN_RIGS)}) or a mapping file")
     replay.add_argument("--device", default="demo")

@@ -61,7 +61,7 @@ from service.clock_agreement import (
 )
 from service.device_state import DeviceState
 from service.inbox import Inbound, Inbox
-from service.messages import ImuBatch, KneeEstimate, parse_imu_batch
+from service.messages import CalibrationEvent, ImuBatch, KneeEstimate, parse_imu_batch
 from service.pipeline import (
     DevicePipeline,
     PendingFrame,
@@ -130,6 +130,7 @@ class Daemon:
                                     max_message_bytes=settings.max_payload_bytes + ZENOH_HEADROOM_BYTES)  # fmt: skip
         self.zid = str(self.session.info.zid())
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._event_publishers: dict[str, zenoh.Publisher] = {}  # calibration events, per device
         self.other_daemons: dict[str, set[str]] = {}  # per device: other daemons serving it (their Zenoh ids)
         if not self.any_device:
             for name in settings.served:
@@ -266,6 +267,7 @@ class Daemon:
             skipped = counters["frames_skipped_late"] + (pipeline.frames_skipped if pipeline else 0)
             held = state.clock.n_batches if state and state.pipeline is None else 0
             others = sorted(self.other_daemons.get(name, set()) | self.other_daemons.get("*", set()))
+            inputs = _sensor_inputs(state, self.preset.segments, now) if state else {}
             daemon_counts = self.counters + Counter(self.traffic.of(None))
         counters.update(self.traffic.of(name) if state else {})
         if dropped := self._inbox.dropped_of(name):
@@ -276,7 +278,7 @@ class Daemon:
             "v": 1, "device": name, "sensors": self.settings.sensors, "state": device_state,
             "counters": dict(counters), "queued": len(self._inbox), "model": self.model.config.as_dict(),
             "thigh": self.thigh is not None, "variance_calibrated": self.calibrations is not None,
-            "frames_skipped": skipped, "worker_priority": self.worker_priority,
+            "frames_skipped": skipped, "worker_priority": self.worker_priority, "sensor_inputs": inputs,
             "daemon": {"zid": self.zid, "other_daemons": others,
                        "counters": dict(daemon_counts),
                        "devices": {"used": len(self.devices), "max": self.settings.max_devices}},
@@ -292,6 +294,7 @@ class Daemon:
         device = DeviceState(name, SensorClockWatch(self.preset.segments, START_SPAN_S, rate_hz), SampleTiming(rate_hz))
         self.traffic.add_device(name)
         self._publishers[name] = self.session.declare_publisher(f"kneestream/{name}/knee/estimate")
+        self._event_publishers[name] = self.session.declare_publisher(f"kneestream/{name}/calibration")
         self.devices[name] = device
         return device
 
@@ -306,6 +309,7 @@ class Daemon:
         self._inbox.release(name)
         self._calibrate_limit.forget(name)
         self._publishers.pop(name).undeclare()
+        self._event_publishers.pop(name).undeclare()
         log.info(json.dumps({"event": "device_released", "device": name}))
 
     def _stale(self, name: str) -> None:
@@ -406,6 +410,7 @@ class Daemon:
             if device is not None:
                 device.start_protocol(self.preset.segments, self.settings.imu_rate_hz, START_SPAN_S)
                 device.counters["calibrations_requested"] += 1
+                self._calibration_event(device, "requested", device.last_published_t_s)
             return []
         if item.segment not in SEGMENTS:
             self._reject(device, "unknown_segment", f"{item.segment!r} is no body segment")
@@ -477,6 +482,7 @@ class Daemon:
             device.counters["calibrations_resumed"] += 1
             log.info(json.dumps({"event": "calibration_resumed", "device": device.name}))
         device.may_resume = False
+        self._calibration_event(device, "resumed" if kept is not None else "started", start_s)
         device.pipeline = DevicePipeline(
             start, self.model, self.thigh_estimator, self.estimator, self.calibrations, kept
         )
@@ -500,6 +506,7 @@ class Daemon:
             frames = pipeline.advance(segment, batch, received_s)
         except CalibrationError as error:  # a ValueError too: first
             self._reject(device, "calibration_refused", str(error))
+            self._calibration_event(device, "refused", batch.t[-1], str(error))
             # again, with the next messages
             device.start_protocol(self.preset.segments, self.settings.imu_rate_hz, START_SPAN_S)
             return []
@@ -508,6 +515,10 @@ class Daemon:
             return []
         device.counters["accepted"] += 1
         device.heard_s[segment] = device.last_heard_s = received_s
+        device.samples_accepted[segment] += len(batch.t)
+        if pipeline.front.calibration is not None and device.calibration_told is not pipeline:
+            device.calibration_told = pipeline
+            self._calibration_event(device, "calibrated", batch.t[-1])
         device.timing.accepted(segment, batch.t)
         device.flow.add(received_s, batch.t[-1])
         device.resyncing.discard(segment)
@@ -596,11 +607,17 @@ class Daemon:
                                status="calibrating", latency_ms=(time.perf_counter() - received_s) * 1e3)  # fmt: skip
         self._publishers[device.name].put(message.model_dump_json())
 
+    def _calibration_event(self, device: DeviceState, event: str, t_s: float, detail: str | None = None) -> None:
+        """A change of the device's calibration, on ``kneestream/<device>/calibration`` (rare: off the
+        per-frame path)."""
+        message = CalibrationEvent(t=t_s, event=event, detail=detail)  # type: ignore[arg-type]
+        self._event_publishers[device.name].put(message.model_dump_json())
+
     def close(self) -> None:
         """Finish the queued messages, then undeclare everything and close the session."""
         self._inbox.close()
         self._worker.join(timeout=5.0)
-        for entity in (*self._entities, *self._publishers.values()):
+        for entity in (*self._entities, *self._publishers.values(), *self._event_publishers.values()):
             entity.undeclare()
         self.session.close()
         log.info(json.dumps({"event": "stopped", "counters": self.all_counters()}))
@@ -618,3 +635,15 @@ class Daemon:
         total["dropped_overload"] += sum(self._inbox.dropped.values())
         total["queued"] += len(self._inbox)
         return {k: v for k, v in total.items() if v}
+
+
+def _sensor_inputs(device: DeviceState, segments: tuple[str, ...], now_s: float) -> dict[str, dict]:
+    """Per sensor of the preset: seconds since its last accepted batch (None: not heard on this
+    clock) and its samples accepted so far, whose change over time is its rate."""
+    return {
+        segment: {
+            "age_s": round(now_s - device.heard_s[segment], 4) if segment in device.heard_s else None,
+            "samples": device.samples_accepted[segment],
+        }
+        for segment in segments
+    }

@@ -60,6 +60,8 @@ class DeviceState:
     last_published_t_s: float = 0.0  # sensor time of the last message published (heartbeats repeat it)
     announced: bool = False  # whether anything was published for it (then silence is told)
     heard_s: dict[str, float] = field(default_factory=dict)  # per sensor, its last accepted batch's arrival
+    samples_accepted: Counter[str] = field(default_factory=Counter)  # per sensor: a viewer's rate is their change
+    calibration_told: DevicePipeline | None = None  # the pipeline whose calibration was published as an event
     may_resume: bool = True  # on a kept calibration: at this daemon's first clock only
     kept: DevicePipeline | None = None  # the pipeline whose calibration is kept
     offsets: SensorOffsets | None = None  # per sensor clock corrections, of the current pipeline

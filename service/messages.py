@@ -97,6 +97,16 @@ class KneeEstimate(BaseModel):
     latency_ms: float
 
 
+class CalibrationEvent(BaseModel):
+    """``kneestream/<device>/calibration``: ``kneestream.CalibrationEvent/1``, published by the daemon
+    as a device's calibration changes, so that a recording or a viewer can tell when and why."""
+
+    v: Literal[1] = 1
+    t: float  # the device's sensor time at the event (the newest sample the daemon had)
+    event: Literal["requested", "started", "calibrated", "resumed", "refused"]
+    detail: str | None = None
+
+
 class TruthMessage(BaseModel):
     """``kneestream/<device>/truth/knee``, published by ``kneestream replay``."""
 

@@ -29,7 +29,7 @@ from imu_pose.synthetic import SyntheticSuit
 class ReplayMessage:
     t_s: float
     key: str
-    payload: str
+    payload: str | bytes  # bytes: a recorded message, as it came
 
 
 def replay_messages(
