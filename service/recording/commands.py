@@ -3,6 +3,7 @@
 
 import argparse
 import json
+import logging
 import signal
 import sys
 import threading
@@ -54,6 +55,7 @@ def add_record_command(commands: argparse._SubParsersAction) -> None:
 
 def run_record(args: argparse.Namespace) -> int:
     rotation = _rotation(args)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     if args.out.suffix != RECORDING_SUFFIX:
         raise ValueError(f"{args.out}: a recording's name ends in {RECORDING_SUFFIX}")
     stop = threading.Event()
