@@ -9,6 +9,7 @@ import asyncio
 import json
 import socket
 import threading
+import time
 from pathlib import Path
 
 import uvicorn
@@ -32,12 +33,16 @@ def _app(state: LiveState) -> Starlette:
 
     async def updates(websocket: WebSocket) -> None:
         await websocket.accept()
-        since = 0
+        since, due_s = 0, time.monotonic()
         try:
             while True:
                 since, update = state.snapshot(since)
                 await websocket.send_text(json.dumps(update))
-                await asyncio.sleep(PUSH_EVERY_S)
+                # on a schedule, caught up after a late one: 10 a second on average, however long each takes
+                due_s += PUSH_EVERY_S
+                if due_s < time.monotonic() - 1.0:  # a stall (the machine, the page): the schedule starts anew
+                    due_s = time.monotonic()
+                await asyncio.sleep(max(0.0, due_s - time.monotonic()))
         except (WebSocketDisconnect, RuntimeError):  # the page went away
             return
 
