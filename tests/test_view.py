@@ -37,8 +37,8 @@ def _browser_or_skip():
 
 
 def _paced(bench: LoopbackDaemon, messages: list[ReplayMessage], cut_s: float, silenced_at: list[float]) -> None:
-    """Send in real time (at SPEED), view1 without its SILENCED sensor from ``cut_s``; ``silenced_at``: the wall time (epoch) the silenced sensor's
-    first missing message was due."""
+    """Send in real time (at SPEED), view1 without its SILENCED sensor from ``cut_s``;
+    ``silenced_at``: the wall time (epoch) its first missing message was due."""
     started, first_s = time.perf_counter(), messages[0].t_s
     for message in messages:
         if (delay := started + (message.t_s - first_s) / SPEED - time.perf_counter()) > 0:
