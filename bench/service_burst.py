@@ -1,8 +1,9 @@
 """A burst: one device's sensors at 10 times their message rate for 10 s, into a running daemon.
 
 The suit (Human3.6M S5 walking_1, 12 IMUs at 100 Hz, 5 samples per message) is published by a
-separate process at 10x real time, looping; the daemon (in this process, its inbox bounded to
-``--max-queued`` messages) cannot keep up and must drop, oldest first. Prints the messages sent,
+separate process at 10x real time, looping, and then, as a burst ends, in real time for 3 s; the
+daemon (in this process, its inbox bounded to ``--max-queued`` messages) cannot keep up and must
+drop, oldest first. Prints the messages sent,
 accepted and dropped, the memory of this process before, at the peak and after, how long status
 queries took during the burst, and the latency of the estimates published during it.
 
@@ -39,7 +40,8 @@ from imu_pose.synthetic import synthesize
 from service.replay import replay_messages
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
-endpoint, file, speed, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
+endpoint, file = sys.argv[1], sys.argv[2]
+speed, seconds, tail_s = (float(a) for a in sys.argv[3:6])
 known = describe(file)
 recording = load_recording(known.path, known.format, known.rig, rate_hz=known.rate_hz)
 suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
@@ -48,23 +50,32 @@ duration_s = messages[-1].t_s + 0.02
 session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
 time.sleep(1.0)
 print("start", flush=True)
-sent, offset_s, started = 0, 0.0, time.perf_counter()
-while time.perf_counter() - started < seconds:
+# The burst: `seconds` of wall time at `speed`; then, as a real burst ends, the suit goes on in
+# real time for `tail_s` (sensor time runs on from where the burst left it).
+burst_end_s = speed * seconds  # sensor time at which the burst ends
+sent, offset_s, started, last_t_s = 0, 0.0, time.perf_counter(), 0.0
+while last_t_s < burst_end_s + tail_s:
     for m in messages:
-        delay = started + (m.t_s + offset_s) / speed - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-        if time.perf_counter() - started >= seconds:
+        t_s = m.t_s + offset_s
+        if t_s > burst_end_s + tail_s:
             break
+        due = started + t_s / speed if t_s <= burst_end_s else started + seconds + (t_s - burst_end_s)
+        if (delay := due - time.perf_counter()) > 0:
+            time.sleep(delay)
         payload = m.payload
         if offset_s:  # later passes: the times shifted past the previous pass
             body = json.loads(m.payload)
             body["t"] = [t + offset_s for t in body["t"]]
             payload = json.dumps(body)
         session.put(m.key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
-        sent, last_t_s = sent + 1, m.t_s + offset_s
-    offset_s += duration_s
-print(sent, last_t_s, flush=True)
+        sent, last_t_s = sent + 1, t_s
+        if t_s <= burst_end_s:
+            burst_sent = sent
+    else:
+        offset_s += duration_s
+        continue
+    break
+print(sent, last_t_s, burst_sent, flush=True)
 session.close()
 """
 
@@ -73,8 +84,10 @@ def rss_mb() -> float:
     return int(re.search(r"VmRSS:\s+(\d+)", Path("/proc/self/status").read_text()).group(1)) / 1024
 
 
-def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, seconds: float = 10.0) -> dict:
-    """Run the burst; returns its figures and the device's status after the daemon has drained."""
+def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, seconds: float = 10.0,
+          tail_s: float = 3.0) -> dict:  # fmt: skip
+    """Run the burst, then ``tail_s`` of the suit in real time; returns its figures and the
+    device's status after the daemon has drained."""
     settings = load_settings(device="burst", listen=[endpoint], max_queued_messages=max_queued, input_timeout_s=30.0)
     daemon = Daemon(settings, load_model(default_weights("full")))
     session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
@@ -83,8 +96,8 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
                                             lambda s: estimates.append(json.loads(s.payload.to_bytes())))  # fmt: skip
     before_mb, peak_mb, status_s, queued = rss_mb(), 0.0, [], []
     file = data_root / "h36m/S5/walking_1.txt.xz"
-    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, str(file), str(speed), str(seconds)],
-                                 stdout=subprocess.PIPE, text=True)  # fmt: skip
+    arguments = [endpoint, str(file), str(speed), str(seconds), str(tail_s)]
+    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, *arguments], stdout=subprocess.PIPE, text=True)
     assert publisher.stdout is not None
     publisher.stdout.readline()
     done = threading.Event()
@@ -100,7 +113,7 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
         peak_mb = max(peak_mb, rss_mb())
     during = len(estimates)
     publisher.wait(timeout=30)
-    sent, last_sent_t_s = int(result[0].split()[0]), float(result[0].split()[1])
+    sent, last_sent_t_s, burst_sent = int(result[0].split()[0]), float(result[0].split()[1]), int(result[0].split()[2])
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and messages_accounted(daemon.all_counters()) < sent:
         time.sleep(0.2)
@@ -117,7 +130,7 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
     daemon.close()
     latency = np.array([e["latency_ms"] for e in estimates[:during] if e["status"] in ("ok", "degraded")])
     return {
-        "sent": sent, "last_sent_t_s": last_sent_t_s, "rate_per_s": sent / seconds, "status": status,
+        "sent": sent, "last_sent_t_s": last_sent_t_s, "rate_per_s": burst_sent / seconds, "status": status,
         "queued_max": max(queued, default=0),
         "rss_mb": (before_mb, peak_mb, rss_mb()), "status_reply_s": max(status_s, default=float("inf")),
         "estimates": estimates, "latency_ms": latency,

@@ -4,10 +4,15 @@ import time
 
 import numpy as np
 
+from aepm.windows import MODEL_RATE_HZ
 from bench.service_burst import burst
 from service.inbox import Inbound, Inbox
+from service.settings import ServeSettings
 from service.traffic import messages_accounted
 from tests.test_service import _free_port
+
+MAX_QUEUE_AGE_S = ServeSettings().max_queue_age_s  # the burst's daemon runs on the defaults
+BATCH_S = 5 / 100.0  # the burst's messages: 5 samples at 100 Hz (bench/service_burst.py)
 
 
 def test_the_inbox_drops_the_oldest_first_and_counts_them():
@@ -45,7 +50,13 @@ def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_r
     assert r["status_reply_s"] < 2.0  # the daemon answers while it drowns
     estimates = [e for e in r["estimates"] if e["status"] != "calibrating"]
     assert all(np.isfinite(e["angle_deg"]) and e["var_deg2"] > 0 for e in estimates)
-    # Oldest first: what was sent last was processed, up to what the daemon may drop or skip as
-    # stale at the end: max_queue_age_s (0.5 s) of wall time, 5 s of sensor time at 10x, of a
-    # 100 s burst (dropping the newest first would end the estimates where the inbox first filled).
-    assert estimates[-1]["t"] > r["last_sent_t_s"] - 10.0 * 0.5 - 0.5
+    # The burst ends as a real one does, the suit going on in real time: once the inbox holds
+    # nothing older than max_queue_age_s, the daemon is back in the present. The last frame the
+    # suit completed is published (none of its end lost: the frame of the grid behind every sensor's
+    # newest sample: within a batch and a frame of it), and in time: within max_queue_age_s of its
+    # message, by the daemon's own clock.
+    assert r["last_sent_t_s"] - BATCH_S - 1 / MODEL_RATE_HZ <= estimates[-1]["t"] <= r["last_sent_t_s"]
+    assert estimates[-1]["status"] in ("ok", "degraded") and estimates[-1]["latency_ms"] < 1e3 * MAX_QUEUE_AGE_S
+    # and every frame of the tail's last second, once each (the burst's backlog long gone)
+    tail = [e["t"] for e in estimates if e["t"] > r["last_sent_t_s"] - 1.0]
+    np.testing.assert_allclose(np.diff(tail), 1 / MODEL_RATE_HZ, atol=1e-6)
