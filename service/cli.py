@@ -53,7 +53,7 @@ def _inspect(args: argparse.Namespace) -> int:
     if is_recording(args.file):
         return inspect_recording(args)
     if args.format is None:
-        raise ValueError("--format is needed for a mocap file")
+        raise ValueError("the following arguments are required: --format (for a mocap file)")
     known = describe(args.file)
     rate_hz = known.rate_hz if known else None
     recording = load_recording(args.file, args.format, args.rig, rate_hz=rate_hz, asf=args.asf)
