@@ -25,10 +25,13 @@ from imu_pose.canonical import SegmentOrientations
 from imu_pose.synthetic import CANONICAL_TO_ENU
 
 # (parent, child, axis the joint mostly turns about at the T-pose: "lateral" or "forward")
-FACING_PAIRS = (
+FACING_PAIRS: tuple[tuple[str, str, str], ...] = (
     ("pelvis", "l_thigh", "lateral"), ("pelvis", "r_thigh", "lateral"), ("l_thigh", "l_shank", "lateral"),
     ("sternum", "l_upper_arm", "forward"), ("sternum", "r_upper_arm", "forward"),
 )  # fmt: skip
+# Walking (``stand-walk``): the hips and the left knee flex about the left-right axis; the arms'
+# swing is too small and too free to add to them.
+WALK_FACING_PAIRS = FACING_PAIRS[:3]
 
 
 class CalibrationError(ValueError):
@@ -125,15 +128,21 @@ def calibrate(
     still_wxyz: dict[str, np.ndarray],
     motion_wxyz: dict[str, np.ndarray],
     settings: CalibrationSettings | None = None,
+    *,
+    pairs: tuple[tuple[str, str, str], ...] = FACING_PAIRS,
+    rest_pose: dict[str, Rotation] | None = None,
 ) -> Calibration:
     """Mountings from the filter orientations of the still pose, facing from the poses after it.
 
-    ``motion_wxyz`` holds the orientations that followed the still pose, for the same sensors.
+    ``motion_wxyz`` holds the orientations that followed the still pose, for the same sensors;
+    ``pairs`` the joints that tell the facing; ``rest_pose`` each segment's orientation in the still
+    pose relative to the T-pose (default: the T-pose itself; the N-pose turns the arms down).
     """
     settings = settings or CalibrationSettings()
+    rest = rest_pose or {}
     at_rest = {s: _rotation(q).mean() for s, q in still_wxyz.items()}  # sensor -> ENU in the pose
     lateral_energy = np.zeros((2, 2))
-    for parent, child, axis in FACING_PAIRS:
+    for parent, child, axis in pairs:
         if parent not in motion_wxyz or child not in motion_wxyz:
             continue
         since_pose = (
@@ -158,7 +167,9 @@ def calibrate(
         forward = np.array([left[1], -left[0]])
         facing = float(np.arctan2(-forward[0], forward[1]))  # counter-clockwise from north
         to_enu = Rotation.from_rotvec([0.0, 0.0, facing]) * _FACING_NORTH
-        candidate = Calibration({s: to_enu.inv() * r for s, r in at_rest.items()}, facing)
+        # in the still pose, segment = C · rest, so that the mounting is (C · rest)⁻¹ · sensor
+        mounting = {s: (to_enu * rest[s]).inv() * r if s in rest else to_enu.inv() * r for s, r in at_rest.items()}
+        candidate = Calibration(mounting, facing)
         candidates.append((_plausibility(candidate, motion_wxyz), candidate))
     return max(candidates, key=lambda c: c[0])[1]
 

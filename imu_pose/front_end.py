@@ -13,12 +13,21 @@ from itertools import pairwise
 import numpy as np
 
 from imu_pose import live_frame
-from imu_pose.calibration import Calibration, CalibrationError, CalibrationSettings, calibrate, check_still
+from imu_pose.calibration import (
+    WALK_FACING_PAIRS,
+    Calibration,
+    CalibrationError,
+    CalibrationSettings,
+    calibrate,
+    check_still,
+)
 from imu_pose.calibration_protocol import facing_span_s as protocol_facing_span_s
 from imu_pose.calibration_protocol import still_span_s as protocol_still_span_s
 from imu_pose.canonical import SegmentOrientations
 from imu_pose.orientation import OrientationFilter, OrientationSettings
 from imu_pose.presets import Preset
+from imu_pose.stand_walk import StandWalkFinder, StandWalkSettings, StandWalkSpans
+from imu_pose.stand_walk_protocol import rest_pose
 from imu_pose.synthetic import SensorStream
 
 # A longer silence than this between a sensor's samples makes its filter restart (its orientation
@@ -137,6 +146,10 @@ class StreamingFrontEnd:
     Given a ``calibration`` (a restarted service's, kept from before), there is no protocol: each
     filter starts cold and its sensor counts as present
     ``OrientationSettings.restart_settle_s`` after its first sample.
+
+    With ``protocol="stand-walk"`` the spans are not fixed: every sensor's samples wait until
+    ``imu_pose.stand_walk`` has found the still N-pose and the walk after it (``spans``); then
+    each filter settles on the still stretch and runs on from it, and the walk gives the facing.
     """
 
     def __init__(
@@ -151,8 +164,13 @@ class StreamingFrontEnd:
         orientation_settings: OrientationSettings | None = None,
         calibration_settings: CalibrationSettings | None = None,
         calibration: Calibration | None = None,
+        protocol: str = "tpose-moves",
+        stand_walk_settings: StandWalkSettings | None = None,
     ) -> None:
+        if protocol not in ("tpose-moves", "stand-walk"):
+            raise ValueError(f"unknown calibration protocol {protocol!r}: tpose-moves or stand-walk")
         self.rate_hz = rate_hz
+        self.protocol = protocol
         self.frame_snap_s = FRAME_SNAP_PERIODS / rate_hz
         self.calibration_settings = calibration_settings or CalibrationSettings()
         settings = orientation_settings or OrientationSettings()
@@ -162,6 +180,12 @@ class StreamingFrontEnd:
         self.still_span_s = (protocol_start_s + still[0], protocol_start_s + still[1])
         self.facing_grid_s = protocol_start_s + np.arange(*facing, 1.0 / rate_hz)
         self.calibration = calibration
+        self.finder = (StandWalkFinder(segments, rate_hz, protocol_start_s, stand_walk_settings,
+                                       self.calibration_settings)
+                       if protocol == "stand-walk" and calibration is None else None)  # fmt: skip
+        self.spans: StandWalkSpans | None = None  # where the stand-walk protocol's stretches were
+        if self.finder is not None:  # not known until found: nothing settles before
+            self.still_span_s, self.facing_grid_s = (np.inf, np.inf), np.array([np.inf])
         self._live: tuple | None = None  # frame_tokens' constants: of a calibration and a preset
         self.resumed = calibration is not None
         # orientations are valid from here: the protocol's end, or the cold start's convergence
@@ -173,16 +197,33 @@ class StreamingFrontEnd:
         sensor = self.sensors[segment]
         if sensor.settled or self.resumed:
             sensor.run(t_s, gyr_rad_s, acc_m_s2, mag)
+        elif self.finder is not None:
+            self.finder.add(segment, t_s, gyr_rad_s, acc_m_s2, mag)
+            if (spans := self.finder.find()) is not None:
+                self._found(spans)
         else:
             sensor.pending.append((t_s, gyr_rad_s, acc_m_s2, mag))
             if t_s[-1] >= self.still_span_s[1]:
                 self._settle(sensor)
         if self.calibration is None and all(s.last_t_s >= self.facing_grid_s[-1] for s in self.sensors.values()):
+            walking = self.protocol == "stand-walk"
             self.calibration = calibrate(
                 {s: track.on_grid(self._still_grid_s()) for s, track in self.sensors.items()},
                 {s: track.on_grid(self.facing_grid_s) for s, track in self.sensors.items()},
                 self.calibration_settings,
+                **({"pairs": WALK_FACING_PAIRS, "rest_pose": rest_pose(tuple(self.sensors))} if walking else {}),
             )
+
+    def _found(self, spans: StandWalkSpans) -> None:
+        """The stand-walk protocol's stretches: every sensor settles on the still one and runs on."""
+        assert self.finder is not None
+        self.spans, self.still_span_s = spans, spans.still_s
+        self.facing_grid_s = np.arange(*spans.walk_s, 1.0 / self.rate_hz)
+        self.ready_s = float(self.facing_grid_s[-1])
+        for segment, sensor in self.sensors.items():
+            sensor.pending = [self.finder.joined(segment)]
+            self._settle(sensor)
+        self.finder = None
 
     def _still_grid_s(self) -> np.ndarray:
         return np.arange(*self.still_span_s, 1.0 / self.rate_hz)
@@ -253,12 +294,13 @@ def run_front_end(
     use_mag: bool = True,
     orientation_settings: OrientationSettings | None = None,
     calibration_settings: CalibrationSettings | None = None,
+    protocol: str = "tpose-moves",
 ) -> FrontEndResult:
     """Segment orientations at ``frame_times_s`` from whole recorded streams that begin with the
     calibration protocol at time 0 (its spans by default, stream time in seconds)."""
     front = StreamingFrontEnd(
         tuple(streams), rate_hz, still_span_s=still_span_s, facing_span_s=facing_span_s, use_mag=use_mag,
-        orientation_settings=orientation_settings, calibration_settings=calibration_settings,
+        orientation_settings=orientation_settings, calibration_settings=calibration_settings, protocol=protocol,
     )  # fmt: skip
     for segment, stream in streams.items():
         front.push(segment, stream.t_s, stream.gyr_rad_s, stream.acc_m_s2, stream.mag_ut)

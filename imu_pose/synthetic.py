@@ -1,8 +1,9 @@
 """Synthetic IMU streams from mocap: the sensor suit a recording would have produced.
 
 For each instrumented segment a sensor is mounted at a rotation and a lever arm on it (seeded,
-plausible ranges). The stream starts with the calibration protocol (``imu_pose.calibration_protocol``)
-facing the recording's initial heading, a smooth move into the first frame (``transition_s``),
+plausible ranges). The stream starts with the calibration protocol (``imu_pose.calibration_protocol``;
+or ``stand-walk``'s still N-pose, ``imu_pose.stand_walk_protocol``, before a walk) facing the
+recording's initial heading, a smooth move into the first frame (``transition_s``),
 then the motion, all low-passed at 12 Hz (``low_pass``). At the IMU rate, saturating at
 ±2000 deg/s and ±16 g per axis as the device would (mocap glitches still reach that now and then):
 
@@ -29,6 +30,7 @@ from imu_pose.canonical import SegmentOrientations, segment_orientations
 from imu_pose.noise import G_M_S2, NoiseProfile
 from imu_pose.recording import Recording
 from imu_pose.segments import TPOSE_BONE_DIRECTION
+from imu_pose.stand_walk_protocol import still_orientations
 
 GRAVITY_M_S2 = np.array([0.0, -G_M_S2, 0.0])
 BODY_BANDWIDTH_HZ = 12.0  # what a body-worn IMU senses of the motion (see ``low_pass``)
@@ -96,7 +98,12 @@ def random_mounts(segments: tuple[str, ...], seed: int) -> dict[str, Mount]:
 
 
 def _with_calibration(
-    quats: np.ndarray, positions: np.ndarray, segments: tuple[str, ...], rate_hz: float, transition_s: float
+    quats: np.ndarray,
+    positions: np.ndarray,
+    segments: tuple[str, ...],
+    rate_hz: float,
+    transition_s: float,
+    protocol: str,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Prepend the calibration protocol (facing the first frame's heading) and an eased slerp from
     its last pose into the first frame.
@@ -106,7 +113,8 @@ def _with_calibration(
     are held at the first frame's until then: the protocol's sensor accelerations are those of
     segments turning about their proximal joints, the still pose's exactly gravity."""
     pelvis = quats[0, 0]
-    protocol = protocol_orientations(segments, float(2.0 * np.arctan2(pelvis[1], pelvis[3])), rate_hz)
+    poses = {"tpose-moves": protocol_orientations, "stand-walk": still_orientations}[protocol]
+    protocol = poses(segments, float(2.0 * np.arctan2(pelvis[1], pelvis[3])), rate_hz)
     n_move = round(transition_s * rate_hz)
     eased = 0.5 - 0.5 * np.cos(np.pi * np.arange(n_move) / n_move)
     moves = []
@@ -146,7 +154,9 @@ def synthesize(
     seed: int = 0,
     transition_s: float = 1.0,
     disturbances: tuple[MagneticDisturbance, ...] = (),
+    protocol: str = "tpose-moves",
 ) -> SyntheticSuit:
+    """The suit, its streams beginning with ``protocol`` (``tpose-moves`` or ``stand-walk``)."""
     motion, rig = recording.motion, recording.rig
     orientations = segment_orientations(motion, rig)
     missing = [s for s in segments if s not in orientations.segments]
@@ -157,7 +167,7 @@ def synthesize(
     joints = [motion.skeleton.index(rig.segments[s].joint) for s in segments]
     positions = rig.world_to_canonical.apply(pose.positions_m[:, joints].reshape(-1, 3)).reshape(-1, len(segments), 3)
     quats, positions, first_frame = _with_calibration(
-        orientations.quats[:, index], positions, tuple(segments), motion.rate_hz, transition_s
+        orientations.quats[:, index], positions, tuple(segments), motion.rate_hz, transition_s, protocol
     )
     quats, positions = low_pass(quats, positions, motion.rate_hz)
     mocap_t = np.arange(len(quats)) / motion.rate_hz
