@@ -107,18 +107,19 @@ def track_from_imu(
     seed: int,
     format: str | None = None,
     rig: str | None = None,
+    protocol: str = "tpose-moves",
 ) -> TokenTrack:
     """Tokens through the whole IMU front end: a synthetic suit made from the recording, VQF,
-    calibration on its protocol, joint angles; the knee truth stays the mocap's."""
+    calibration on its ``protocol``, joint angles; the knee truth stays the mocap's."""
     if preset == "paper":
         raise ValueError("the paper preset reads Human3.6M angles; IMU input needs full, sparse8 or legs4")
     recording, category = _load(file, format, rig)
     truth = segment_orientations(resample(recording.motion, MODEL_RATE_HZ), recording.rig)
-    suit = synthesize(recording, PRESETS[preset].segments, noise=noise, seed=seed)
+    suit = synthesize(recording, PRESETS[preset].segments, noise=noise, seed=seed, protocol=protocol)
     # One frame before the first, so that the root's heading rate at the first frame is measured
     # as a live stream measures it (from the frame before), not set to zero.
     frame_times = suit.motion_start_s + np.arange(-1, truth.n_frames) / MODEL_RATE_HZ
-    front = run_front_end(suit.streams, suit.rate_hz, frame_times).orientations
+    front = run_front_end(suit.streams, suit.rate_hz, frame_times, protocol=protocol).orientations
     # The right shank carries the prosthesis, not a sensor: its token is masked (any value does).
     shank = np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(frame_times), 1, 4))
     orientations = SegmentOrientations(

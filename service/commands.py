@@ -52,7 +52,7 @@ def run_serve(args: argparse.Namespace) -> int:
     settings = load_settings(
         args.config, device=args.device, devices=args.devices, sensors=args.sensors, weights=args.weights,
         mode=args.mode, listen=args.listen, connect=args.connect, state_dir=args.state_dir,
-        output_rate=args.output_rate,
+        output_rate=args.output_rate, calibration_protocol=args.calibration,
     )  # fmt: skip
     weights = settings.weights or default_weights(settings.sensors)
     thigh_weights = settings.thigh_weights or default_thigh_weights()
@@ -137,6 +137,11 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     serve.add_argument("--connect", action="append", help="Zenoh endpoint to connect to (repeatable)")
     serve.add_argument("--state-dir", type=Path, help="keep calibrations here: a restart resumes on them")
     serve.add_argument("--output-rate", choices=("model", "imu"), help="estimates at 50 Hz, or at the IMU rate")
+    serve.add_argument(
+        "--calibration",
+        choices=("tpose-moves", "stand-walk"),
+        help="the calibration protocol (default tpose-moves; per device: calibration_protocols)",
+    )
     serve.set_defaults(run=run_serve)
 
     replay = commands.add_parser("replay", help="publish a synthetic IMU suit made from mocap")

@@ -274,6 +274,7 @@ class Daemon:
             counters["held_off_clock"] = held
         status = {
             "v": 1, "device": name, "sensors": self.settings.sensors, "state": device_state,
+            "calibration_protocol": self.settings.protocol_of(name),
             "counters": dict(counters), "queued": len(self._inbox), "model": self.model.config.as_dict(),
             "thigh": self.thigh is not None, "variance_calibrated": self.calibrations is not None,
             "frames_skipped": skipped, "worker_priority": self.worker_priority,
@@ -470,7 +471,12 @@ class Daemon:
         start_s = round(batches[0][1].t[0] * config.imu_rate_hz) / config.imu_rate_hz
         output_rate_hz = config.imu_rate_hz if config.output_rate == "imu" else MODEL_RATE_HZ
         start = PipelineSettings(
-            config.sensors, config.imu_rate_hz, start_s, config.use_mag, output_rate_hz=output_rate_hz
+            config.sensors,
+            config.imu_rate_hz,
+            start_s,
+            config.protocol_of(device.name),
+            config.use_mag,
+            output_rate_hz=output_rate_hz,
         )
         kept = self.store.load(device.name) if self.store and device.may_resume else None
         if kept is not None:

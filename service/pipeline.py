@@ -54,6 +54,7 @@ class PipelineSettings:
     preset: str = "full"
     imu_rate_hz: float = 100.0
     protocol_start_s: float = 0.0  # sensor time at which the calibration protocol begins
+    calibration_protocol: str = "tpose-moves"  # or "stand-walk" (imu_pose.stand_walk_protocol)
     use_mag: bool = True
     sensor_timeout_s: float = 0.2  # sensor time behind the newest sample after which a sensor is silent
     max_catch_up_s: float = 0.5  # frames older than this behind the sensors are skipped, not published
@@ -100,7 +101,7 @@ class DevicePipeline:
                              f"{self.preset.n_tokens}")  # fmt: skip
         self.front = StreamingFrontEnd(
             self.preset.segments, settings.imu_rate_hz, protocol_start_s=settings.protocol_start_s,
-            use_mag=settings.use_mag, calibration=calibration,
+            use_mag=settings.use_mag, calibration=calibration, protocol=settings.calibration_protocol,
         )  # fmt: skip
         self.estimator = estimator or WindowEstimator(model)
         self.thigh = thigh

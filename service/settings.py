@@ -14,6 +14,7 @@ from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, Settings
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 DEVICE_NAME = r"^[A-Za-z0-9_-]{1,64}$"
+CalibrationProtocol = Literal["tpose-moves", "stand-walk"]
 
 
 class ServeSettings(BaseSettings):
@@ -32,6 +33,10 @@ class ServeSettings(BaseSettings):
     listen: list[str] = Field(default_factory=lambda: [DEFAULT_LISTEN])
     connect: list[str] = Field(default_factory=list)
     use_mag: bool = True
+    # How a device's wearer calibrates (docs/wire-format.md): kneestream's own T-pose and moves, or a
+    # still N-pose then a walk; per device in calibration_protocols, over this one.
+    calibration_protocol: CalibrationProtocol = "tpose-moves"
+    calibration_protocols: dict[str, CalibrationProtocol] = Field(default_factory=dict)
     output_rate: Literal["model", "imu"] = "model"  # estimates at 50 Hz, or at the IMU rate (predictions between)
     max_queued_messages: int = Field(20_000, ge=100, le=1_000_000)  # beyond: the oldest are dropped
     max_queue_age_s: float = Field(0.5, gt=0.0, le=60.0)  # messages waiting longer are dropped
@@ -61,6 +66,18 @@ class ServeSettings(BaseSettings):
         if len(set(devices)) != len(devices):
             raise ValueError("a device is listed twice")
         return devices
+
+    @field_validator("calibration_protocols")
+    @classmethod
+    def _protocol_devices(cls, protocols: dict[str, str]) -> dict[str, str]:
+        for name in protocols:
+            if not re.fullmatch(DEVICE_NAME, name):
+                raise ValueError(f"{name!r} is no device name (letters, digits, _ and -, up to 64)")
+        return protocols
+
+    def protocol_of(self, device: str) -> str:
+        """The calibration protocol of ``device``."""
+        return self.calibration_protocols.get(device, self.calibration_protocol)
 
     @model_validator(mode="after")
     def _output_rate(self) -> "ServeSettings":
