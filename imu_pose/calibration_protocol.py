@@ -16,6 +16,9 @@ vectors in radians; segments not named stay as in the T-pose.
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+# The protocols a wearer may calibrate by: this one, and a still N-pose then a walk
+# (``imu_pose.stand_walk_protocol``), which labs record anyway.
+PROTOCOLS = ("tpose-moves", "stand-walk")
 STILL_S = 3.0
 HIP_FLEXION_RAD = np.radians(60.0)
 KNEE_FLEXION_RAD = np.radians(70.0)

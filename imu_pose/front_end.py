@@ -21,6 +21,7 @@ from imu_pose.calibration import (
     calibrate,
     check_still,
 )
+from imu_pose.calibration_protocol import PROTOCOLS
 from imu_pose.calibration_protocol import facing_span_s as protocol_facing_span_s
 from imu_pose.calibration_protocol import still_span_s as protocol_still_span_s
 from imu_pose.canonical import SegmentOrientations
@@ -167,7 +168,7 @@ class StreamingFrontEnd:
         protocol: str = "tpose-moves",
         stand_walk_settings: StandWalkSettings | None = None,
     ) -> None:
-        if protocol not in ("tpose-moves", "stand-walk"):
+        if protocol not in PROTOCOLS:
             raise ValueError(f"unknown calibration protocol {protocol!r}: tpose-moves or stand-walk")
         self.rate_hz = rate_hz
         self.protocol = protocol
