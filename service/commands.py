@@ -15,6 +15,7 @@ import zenoh
 from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
 from fusion.weights import calibrations_for, default_thigh_weights
+from imu_pose.calibration_protocol import PROTOCOLS
 from imu_pose.datasets import describe
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
@@ -139,7 +140,7 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     serve.add_argument("--output-rate", choices=("model", "imu"), help="estimates at 50 Hz, or at the IMU rate")
     serve.add_argument(
         "--calibration",
-        choices=("tpose-moves", "stand-walk"),
+        choices=PROTOCOLS,
         help="the calibration protocol (default tpose-moves; per device: calibration_protocols)",
     )
     serve.set_defaults(run=run_serve)

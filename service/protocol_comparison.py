@@ -16,14 +16,13 @@ from fusion.kalman import FusionSettings
 from fusion.offline import estimator_track, thigh_series
 from fusion.thigh import ThighRegressor
 from fusion.variance import SourceCalibrations
+from imu_pose.calibration_protocol import PROTOCOLS
 from imu_pose.datasets import DatasetFile
 from imu_pose.front_end import run_front_end
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
 from imu_pose.recording import load_recording
 from imu_pose.synthetic import synthesize
-
-PROTOCOLS = ("tpose-moves", "stand-walk")
 
 
 def front_end_errors(file: DatasetFile, preset: str, seed: int, protocol: str, noise: str = "mems") -> dict:

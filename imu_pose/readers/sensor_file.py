@@ -76,8 +76,8 @@ def declared_rate_hz(table: Table, key: str) -> tuple[float | None, int | None]:
     ``OutputRate:,60Hz``), or (None, None)."""
     for line, text in table.metadata:
         if key.lower().replace(" ", "") in text.lower().replace(" ", ""):
-            found = re.search(r"([-+0-9.eE]+)\s*hz", text, re.IGNORECASE)
-            rate = float(found.group(1)) if found and _is_number(found.group(1)) else None
+            found = re.search(r"(\d+(?:\.\d*)?)\s*hz", text, re.IGNORECASE)
+            rate = float(found.group(1)) if found else None
             if rate is None or not rate > 0:
                 raise MotionFileError(table.path, f"cannot read a rate from {text!r}", line)
             return rate, line
@@ -102,10 +102,3 @@ def optional_vectors(table: Table, names: list[str], rows: np.ndarray) -> np.nda
         return None
     return table.vectors(names, rows)
 
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
