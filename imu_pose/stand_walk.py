@@ -79,8 +79,10 @@ class StandWalkFinder:
         if not np.isfinite(horizon) or horizon < self._checked_s + check_every_s:
             return None
         self._checked_s = horizon
-        self._forget_before(horizon - self.settings.max_buffer_s)
-        return self._search(horizon)
+        found = self._search(horizon)
+        if found is None:  # what is older than this can no longer be part of the protocol
+            self._forget_before(horizon - self.settings.max_buffer_s)
+        return found
 
     def _forget_before(self, t_s: float) -> None:
         for segment in self.segments:

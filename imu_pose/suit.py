@@ -48,6 +48,8 @@ class Columns:
 
 @dataclass(frozen=True)
 class Suit:
+    """A suit file read and checked: its sensors' exports and how to read them."""
+
     path: Path
     format: str
     calibration: str

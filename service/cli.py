@@ -37,6 +37,7 @@ from service.commands import add_commands
 from service.demo import run_demo
 from service.fusion_commands import add_datasets_flag, add_fusion_commands, add_hold_out_flag
 from service.rig_command import add_rig_commands
+from service.suit_commands import add_suit_flags, evaluate_suit, inspect_suit
 
 _TRAIN_DEFAULTS = TrainSettings()
 _RIG_HELP = f"BVH or AMC rig: a built-in name ({', '.join(BUILTIN_RIGS)}) or a mapping file"
@@ -48,6 +49,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _inspect(args: argparse.Namespace) -> int:
+    if args.suit:
+        return inspect_suit(args)
+    _need_format(args, [args.file] if args.file else [])
     known = describe(args.file)
     rate_hz = known.rate_hz if known else None
     recording = load_recording(args.file, args.format, args.rig, rate_hz=rate_hz, asf=args.asf)
@@ -117,7 +121,16 @@ def _track(path: Path, args: argparse.Namespace) -> TokenTrack:
     return track_from_file(file or path, args.sensors, fmt, rig=args.rig)
 
 
+def _need_format(args: argparse.Namespace, files: list[Path]) -> None:
+    """Mocap commands take files and ``--format``; ``--suit`` (a recorded suit) replaces both."""
+    if not files or args.format is None:
+        raise ValueError(f"{args.command} needs a recording and --format, or --suit")
+
+
 def _evaluate(args: argparse.Namespace) -> int:
+    if args.suit:
+        return evaluate_suit(args)
+    _need_format(args, args.data)
     if args.estimator != "aepm" and args.sensors == "paper":
         raise ValueError(f"--estimator {args.estimator} needs a sensor preset (full, sparse8 or legs4), not paper")
     weights = args.weights or default_weights(args.sensors)
@@ -190,8 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     inspect = commands.add_parser("inspect", help="what a recording holds: rate, frames, segments, knee range")
-    inspect.add_argument("file", type=Path)
-    inspect.add_argument("--format", required=True, choices=FORMATS)
+    inspect.add_argument("file", type=Path, nargs="?")
+    inspect.add_argument("--format", choices=FORMATS)
+    add_suit_flags(inspect, truth=False)
     inspect.add_argument("--rig", help=_RIG_HELP)
     inspect.add_argument("--asf", type=Path, help="an AMC's skeleton file (default: the ASF beside it)")
     inspect.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -244,8 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     fit.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")
-    evaluate.add_argument("data", nargs="+", type=Path, help="files or folders")
-    evaluate.add_argument("--format", required=True, choices=FORMATS)
+    evaluate.add_argument("data", nargs="*", type=Path, help="files or folders")
+    evaluate.add_argument("--format", choices=FORMATS)
+    add_suit_flags(evaluate, truth=True)
     evaluate.add_argument("--rig", help=_RIG_HELP)
     evaluate.add_argument(
         "--input", default="angles", choices=("angles", "imu"), help="mocap joint angles, or synthetic IMUs"

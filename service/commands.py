@@ -24,8 +24,9 @@ from imu_pose.rig import BUILTIN_RIGS
 from imu_pose.synthetic import synthesize
 from service.daemon import Daemon
 from service.listen import Listener
-from service.replay import publish, replay_messages
+from service.replay import ReplayMessage, publish, replay_messages
 from service.settings import DEFAULT_LISTEN, load_settings
+from service.suit_commands import add_suit_flags, suit_replay_messages
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
 
@@ -81,6 +82,10 @@ def run_serve(args: argparse.Namespace) -> int:
 def run_replay(args: argparse.Namespace) -> int:
     if args.speed < 0:
         raise ValueError(f"--speed must be 0 (as fast as possible) or positive, not {args.speed}")
+    # Every input is read and checked before a daemon is waited for: a bad file fails at once.
+    passes = [(args.suit, suit_replay_messages(args))] if args.suit else [_mocap_messages(args, p) for p in args.mocap]
+    if not passes:
+        raise ValueError("replay needs mocap files or --suit")
     stop = _stop_on_signals()
     session = _client_session(args)
     try:
@@ -88,18 +93,21 @@ def run_replay(args: argparse.Namespace) -> int:
             raise ValueError(
                 f"no kneestream serve for device {args.device!r} answered within 20 s (--no-wait to send anyway)"
             )
-        for path in args.mocap:
-            known = describe(path)
-            file_format, rig = (known.format, known.rig) if known and args.rig is None else (args.format, args.rig)
-            recording = load_recording(path, file_format, rig, rate_hz=known.rate_hz if known else None)
-            suit = synthesize(recording, PRESETS["full"].segments, imu_rate_hz=args.imu_rate,
-                              noise=NOISE_PROFILES[args.noise], seed=args.seed)  # fmt: skip
-            messages = replay_messages(args.device, suit, recording, args.samples_per_message)
+        for path, messages in passes:
             sent = publish(session, messages, args.speed, stop, loop=args.loop)
-            print(f"{path}: {sent} messages, {suit.sample_times_s[-1]:.1f} s of sensor time", file=sys.stderr)
+            print(f"{path}: {sent} messages, {messages[-1].t_s:.1f} s of sensor time", file=sys.stderr)
     finally:
         session.close()
     return 0
+
+
+def _mocap_messages(args: argparse.Namespace, path: Path) -> tuple[Path, list[ReplayMessage]]:
+    known = describe(path)
+    file_format, rig = (known.format, known.rig) if known and args.rig is None else (args.format, args.rig)
+    recording = load_recording(path, file_format, rig, rate_hz=known.rate_hz if known else None)
+    suit = synthesize(recording, PRESETS["full"].segments, imu_rate_hz=args.imu_rate,
+                      noise=NOISE_PROFILES[args.noise], seed=args.seed)  # fmt: skip
+    return path, replay_messages(args.device, suit, recording, args.samples_per_message)
 
 
 def _daemon_alive(session: zenoh.Session, device: str, stop: threading.Event, timeout_s: float = 20.0) -> bool:
@@ -145,8 +153,9 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     )
     serve.set_defaults(run=run_serve)
 
-    replay = commands.add_parser("replay", help="publish a synthetic IMU suit made from mocap")
-    replay.add_argument("mocap", nargs="+", type=Path)
+    replay = commands.add_parser("replay", help="publish a synthetic IMU suit made from mocap, or a recorded suit")
+    replay.add_argument("mocap", nargs="*", type=Path)
+    add_suit_flags(replay, truth=True)
     replay.add_argument("--format", choices=formats, default="bvh")
     replay.add_argument("--rig", help=f"BVH or AMC rig: a built-in name ({', '.join(BUILTIN_RIGS)}) or a mapping file")
     replay.add_argument("--device", default="demo")

@@ -101,4 +101,3 @@ def optional_vectors(table: Table, names: list[str], rows: np.ndarray) -> np.nda
     if not all(table.has(n) and table.filled(n)[rows].all() for n in names):
         return None
     return table.vectors(names, rows)
-
