@@ -37,16 +37,6 @@ _KEYS = {"format", "calibration", "rate_hz", "sensors", "columns", "units"}
 
 
 @dataclass(frozen=True)
-class Columns:
-    """A ``csv`` suit's column names."""
-
-    time: str
-    gyro: tuple[str, str, str]
-    acc: tuple[str, str, str]
-    mag: tuple[str, str, str] | None = None
-
-
-@dataclass(frozen=True)
 class Suit:
     """A suit file read and checked: its sensors' exports and how to read them."""
 
@@ -55,8 +45,18 @@ class Suit:
     calibration: str
     sensors: dict[str, Path]  # segment -> its export (resolved against the suit file's folder)
     rate_hz: float | None = None
-    columns: Columns | None = None
+    columns: "Columns | None" = None
     units: dict[str, str] = field(default_factory=dict)  # quantity -> unit, as given
+
+
+@dataclass(frozen=True)
+class Columns:
+    """A ``csv`` suit's column names."""
+
+    time: str
+    gyro: tuple[str, str, str]
+    acc: tuple[str, str, str]
+    mag: tuple[str, str, str] | None = None
 
 
 def load_suit(path: str | Path) -> Suit:

@@ -50,7 +50,8 @@ def unwrapped(table: Table, column: str, rows: np.ndarray, period_ticks: float |
     if len(bad):
         k = int(bad[0]) + 1
         what = "repeats the sample before" if steps[k - 1] == 0 else f"goes back (from {raw[k - 1]:g} to {raw[k]:g})"
-        raise MotionFileError(table.path, f"column {column}: the counter {what}", int(table.lines[rows[k]]))
+        noun = "time" if period_ticks is None else "counter"
+        raise MotionFileError(table.path, f"column {column}: the {noun} {what}", int(table.lines[rows[k]]))
     return np.concatenate([[raw[0]], raw[0] + np.cumsum(steps)]) if len(raw) else raw
 
 
