@@ -124,7 +124,8 @@ def _track(path: Path, args: argparse.Namespace) -> TokenTrack:
 def _need_format(args: argparse.Namespace, files: list[Path]) -> None:
     """Mocap commands take files and ``--format``; ``--suit`` (a recorded suit) replaces both."""
     if not files or args.format is None:
-        raise ValueError(f"{args.command} needs a recording and --format, or --suit")
+        what = "--format" if files else "a recording and --format"
+        raise ValueError(f"the following arguments are required: {what} (or --suit, a recorded suit)")
 
 
 def _evaluate(args: argparse.Namespace) -> int:
