@@ -119,3 +119,70 @@ def table(report: dict) -> str:
         )
         lines.append(trial[:40].ljust(40) + cells)
     return "\n".join(lines)
+
+
+# Leave-one-trial-out selection of the filter's settings (issue 26). The grid covers every VQF
+# parameter kneestream sets, in the order VQF's defaults first, then the tau_acc 6 s kneestream
+# shipped before: a tie in a fold's training mean goes to the earlier entry.
+VQF_DEFAULTS = OrientationSettings(tau_acc_s=3.0, tau_mag_s=9.0)
+TAU_ACC_6 = OrientationSettings(tau_acc_s=6.0, tau_mag_s=9.0)
+TAU_ACC_GRID_S = (1.5, 3.0, 4.5, 6.0, 9.0)
+TAU_MAG_GRID_S = (4.5, 9.0, 18.0)
+
+
+def settings_grid() -> list[OrientationSettings]:
+    """VQF's defaults, tau_acc 6 s, then tau_acc x tau_mag x the three switches (on/off each)."""
+    grid = [VQF_DEFAULTS, TAU_ACC_6]
+    for tau_acc in TAU_ACC_GRID_S:
+        for tau_mag in TAU_MAG_GRID_S:
+            for switches in np.ndindex(2, 2, 2):
+                rest, motion, mag = (not bool(s) for s in switches)
+                settings = OrientationSettings(
+                    tau_acc_s=tau_acc, tau_mag_s=tau_mag, rest_bias_estimation=rest,
+                    motion_bias_estimation=motion, mag_disturbance_rejection=mag,
+                )  # fmt: skip
+                if settings not in grid:
+                    grid.append(settings)
+    return grid
+
+
+def settings_label(settings: OrientationSettings) -> str:
+    """Short name: tau_acc/tau_mag, then the switches that are off."""
+    off = [
+        name
+        for name, on in (
+            ("-restbias", settings.rest_bias_estimation),
+            ("-motionbias", settings.motion_bias_estimation),
+            ("-magrej", settings.mag_disturbance_rejection),
+        )
+        if not on
+    ]
+    return f"acc{settings.tau_acc_s:g}/mag{settings.tau_mag_s:g}" + "".join(off)
+
+
+def error_table(trials: list[BroadTrial], grid: list[OrientationSettings]) -> np.ndarray:
+    """(settings, trials, 3) errors in deg: total, heading, inclination."""
+    errors = np.empty((len(grid), len(trials), 3))
+    for i, settings in enumerate(grid):
+        for j, trial in enumerate(trials):
+            q = estimate(trial.gyr_rad_s, trial.acc_m_s2, trial.mag, trial.rate_hz, settings=settings)
+            errors[i, j] = list(asdict(orientation_error(q, trial)).values())
+    return errors
+
+
+def leave_one_trial_out(total_deg: np.ndarray) -> np.ndarray:
+    """For each left-out trial j, the settings index with the lowest mean total error over the
+    other trials (ties: the earlier index). ``total_deg`` is (settings, trials)."""
+    n_trials = total_deg.shape[1]
+    if n_trials < 2:
+        raise ValueError("leave-one-trial-out needs at least two trials")
+    training_mean = (total_deg.sum(axis=1, keepdims=True) - total_deg) / (n_trials - 1)
+    return np.argmin(training_mean, axis=0)
+
+
+def shipped_choice(chosen: np.ndarray, cv_mean_deg: float, defaults_mean_deg: float, margin_deg: float) -> int:
+    """The rule fixed before the figure: the settings chosen by the most folds (ties: the earlier
+    index) if the cross-validated mean beats VQF's defaults' (index 0) by more than
+    ``margin_deg``, else VQF's defaults."""
+    counts = np.bincount(chosen)
+    return int(np.argmax(counts)) if cv_mean_deg < defaults_mean_deg - margin_deg else 0
