@@ -23,8 +23,11 @@ STILL_BIAS_SIGMA_RAD_S = float(np.radians(0.02))
 class OrientationSettings:
     """VQF parameters kneestream changes; everything else is VQF's default."""
 
-    tau_acc_s: float = 6.0  # VQF: 3.0; body segments accelerate more than BROAD trials
-    tau_mag_s: float = 9.0  # VQF default
+    # Chosen by leave-one-trial-out cross-validation on the shared BROAD trials (issue 26,
+    # scripts/broad_cross_validation.py): every fold chose these; VQF's defaults are 3 s and 9 s.
+    # tau_acc 6 s (shipped before, tuned on synthetic suits) was no better than 3 s on BROAD.
+    tau_acc_s: float = 3.0
+    tau_mag_s: float = 18.0
     # After a gap in a sensor's stream its orientation is stale: the filter restarts (VQF's own
     # start averages the first samples, then its time constants apply) and its sensor is read
     # again ``restart_settle_s`` later. Shorter time constants for a while after the restart
