@@ -40,6 +40,7 @@ from service.fusion_commands import add_datasets_flag, add_fusion_commands, add_
 from service.model_commands import add_model_commands
 from service.recording.commands import add_evaluate_flags, evaluate_recording, inspect_recording, is_recording
 from service.rig_command import add_rig_commands
+from service.suit_commands import add_suit_flags, evaluate_suit, inspect_suit
 
 _TRAIN_DEFAULTS = TrainSettings()
 _RIG_HELP = f"BVH or AMC rig: a built-in name ({', '.join(BUILTIN_RIGS)}) or a mapping file"
@@ -51,10 +52,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _inspect(args: argparse.Namespace) -> int:
-    if is_recording(args.file):
+    if args.suit:
+        return inspect_suit(args)
+    if args.file is not None and is_recording(args.file):
         return inspect_recording(args)
-    if args.format is None:
-        raise ValueError("the following arguments are required: --format (for a mocap file)")
+    _need_format(args, [args.file] if args.file else [])
     known = describe(args.file)
     rate_hz = known.rate_hz if known else None
     recording = load_recording(args.file, args.format, args.rig, rate_hz=rate_hz, asf=args.asf)
@@ -125,11 +127,20 @@ def _track(path: Path, args: argparse.Namespace) -> TokenTrack:
     return track_from_file(file or path, args.sensors, fmt, rig=args.rig)
 
 
+def _need_format(args: argparse.Namespace, files: list[Path]) -> None:
+    """Mocap commands take files and ``--format``; ``--suit`` (a recorded suit) or a session.mcap
+    (``--recording`` for evaluate) replaces both."""
+    if not files or args.format is None:
+        what = "--format" if files else "a recording and --format"
+        raise ValueError(f"the following arguments are required: {what} (or --suit, or a session.mcap)")
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     if args.recording:
         return evaluate_recording(args)
-    if not args.data or args.format is None:
-        raise ValueError("DATA and --format are needed, or --recording")
+    if args.suit:
+        return evaluate_suit(args)
+    _need_format(args, args.data)
     if args.estimator != "aepm" and args.sensors == "paper":
         raise ValueError(f"--estimator {args.estimator} needs a sensor preset (full, sparse8 or legs4), not paper")
     weights = args.weights or default_weights(args.sensors)
@@ -202,8 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     inspect = commands.add_parser("inspect", help="what a recording holds: rate, frames, segments, knee range")
-    inspect.add_argument("file", type=Path, help="a mocap file, or a session.mcap")
+    inspect.add_argument("file", type=Path, nargs="?", help="a mocap file, or a session.mcap")
     inspect.add_argument("--format", choices=FORMATS, help="the mocap file's format")
+    add_suit_flags(inspect, truth=False)
     inspect.add_argument("--rig", help=_RIG_HELP)
     inspect.add_argument("--asf", type=Path, help="an AMC's skeleton file (default: the ASF beside it)")
     inspect.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -270,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate", help="score a model on recordings (last-frame protocol)")
     evaluate.add_argument("data", nargs="*", type=Path, help="files or folders")
     evaluate.add_argument("--format", choices=FORMATS)
+    add_suit_flags(evaluate, truth=True)
     evaluate.add_argument("--rig", help=_RIG_HELP)
     evaluate.add_argument(
         "--input", default="angles", choices=("angles", "imu"), help="mocap joint angles, or synthetic IMUs"

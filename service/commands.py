@@ -15,6 +15,7 @@ import zenoh
 from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
 from fusion.weights import calibrations_for, default_thigh_weights
+from imu_pose.calibration_protocol import PROTOCOLS
 from imu_pose.datasets import describe
 from imu_pose.noise import NOISE_PROFILES
 from imu_pose.presets import PRESETS
@@ -24,9 +25,10 @@ from imu_pose.synthetic import synthesize
 from service.cockpit import add_serve_flags, start_beside_daemon
 from service.daemon import Daemon
 from service.listen import Listener
-from service.recording.commands import is_recording, replay_recordings
-from service.replay import publish, replay_messages
+from service.recording.commands import is_recording, recorded_imu
+from service.replay import ReplayMessage, publish, replay_messages
 from service.settings import DEFAULT_LISTEN, load_settings
+from service.suit_commands import add_suit_flags, suit_replay_messages
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
 
@@ -54,7 +56,7 @@ def run_serve(args: argparse.Namespace) -> int:
     settings = load_settings(
         args.config, device=args.device, devices=args.devices, sensors=args.sensors, weights=args.weights,
         mode=args.mode, listen=args.listen, connect=args.connect, state_dir=args.state_dir,
-        output_rate=args.output_rate,
+        output_rate=args.output_rate, calibration_protocol=args.calibration,
     )  # fmt: skip
     weights = settings.weights or default_weights(settings.sensors)
     thigh_weights = settings.thigh_weights or default_thigh_weights()
@@ -85,6 +87,10 @@ def run_serve(args: argparse.Namespace) -> int:
 def run_replay(args: argparse.Namespace) -> int:
     if args.speed < 0:
         raise ValueError(f"--speed must be 0 (as fast as possible) or positive, not {args.speed}")
+    # Every input is read and checked before a daemon is waited for: a bad file fails at once.
+    passes = [(args.suit, suit_replay_messages(args))] if args.suit else [_replay_pass(args, p) for p in args.mocap]
+    if not passes:
+        raise ValueError("replay needs mocap files, session.mcap recordings or --suit")
     stop = _stop_on_signals()
     session = _client_session(args)
     try:
@@ -92,20 +98,25 @@ def run_replay(args: argparse.Namespace) -> int:
             raise ValueError(
                 f"no kneestream serve for device {args.device!r} answered within 20 s (--no-wait to send anyway)"
             )
-        if is_recording(args.mocap[0]):
-            return replay_recordings(session, args, stop)
-        for path in args.mocap:
-            known = describe(path)
-            file_format, rig = (known.format, known.rig) if known and args.rig is None else (args.format, args.rig)
-            recording = load_recording(path, file_format, rig, rate_hz=known.rate_hz if known else None)
-            suit = synthesize(recording, PRESETS["full"].segments, imu_rate_hz=args.imu_rate,
-                              noise=NOISE_PROFILES[args.noise], seed=args.seed)  # fmt: skip
-            messages = replay_messages(args.device, suit, recording, args.samples_per_message)
+        for path, messages in passes:
             sent = publish(session, messages, args.speed, stop, loop=args.loop)
-            print(f"{path}: {sent} messages, {suit.sample_times_s[-1]:.1f} s of sensor time", file=sys.stderr)
+            print(f"{path}: {sent} messages, {messages[-1].t_s:.1f} s of sensor time", file=sys.stderr)
     finally:
         session.close()
     return 0
+
+
+def _replay_pass(args: argparse.Namespace, path: Path) -> tuple[Path, list[ReplayMessage]]:
+    """One file's messages: a session.mcap's recorded batches, with their recorded timing, or a
+    synthetic suit made from a mocap file."""
+    if is_recording(path):
+        return path, recorded_imu(path, args.device)
+    known = describe(path)
+    file_format, rig = (known.format, known.rig) if known and args.rig is None else (args.format, args.rig)
+    recording = load_recording(path, file_format, rig, rate_hz=known.rate_hz if known else None)
+    suit = synthesize(recording, PRESETS["full"].segments, imu_rate_hz=args.imu_rate,
+                      noise=NOISE_PROFILES[args.noise], seed=args.seed)  # fmt: skip
+    return path, replay_messages(args.device, suit, recording, args.samples_per_message)
 
 
 def _daemon_alive(session: zenoh.Session, device: str, stop: threading.Event, timeout_s: float = 20.0) -> bool:
@@ -145,10 +156,18 @@ def add_commands(commands: argparse._SubParsersAction, formats: tuple[str, ...])
     serve.add_argument("--state-dir", type=Path, help="keep calibrations here: a restart resumes on them")
     serve.add_argument("--output-rate", choices=("model", "imu"), help="estimates at 50 Hz, or at the IMU rate")
     add_serve_flags(serve)
+    serve.add_argument(
+        "--calibration",
+        choices=PROTOCOLS,
+        help="the calibration protocol (default tpose-moves; per device: calibration_protocols)",
+    )
     serve.set_defaults(run=run_serve)
 
-    replay = commands.add_parser("replay", help="publish a synthetic IMU suit made from mocap")
-    replay.add_argument("mocap", nargs="+", type=Path, help="mocap files, or session.mcap recordings")
+    replay = commands.add_parser(
+        "replay", help="publish a synthetic IMU suit made from mocap, a session.mcap recording, or a recorded suit"
+    )
+    replay.add_argument("mocap", nargs="*", type=Path, help="mocap files, or session.mcap recordings")
+    add_suit_flags(replay, truth=True)
     replay.add_argument("--format", choices=formats, default="bvh")
     replay.add_argument("--rig", help=f"BVH or AMC rig: a built-in name ({', '.join(BUILTIN_RIGS)}) or a mapping file")
     replay.add_argument("--device", default="demo")

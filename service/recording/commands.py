@@ -20,7 +20,7 @@ from service.recording.rerun import against_live, read_session, rerun, score
 from service.recording.schemas import IMU, TRUTH
 from service.recording.session_file import Rotation
 from service.recording.summary import as_text, summarise
-from service.replay import ReplayMessage, publish
+from service.replay import ReplayMessage
 from service.settings import DEFAULT_LISTEN
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
@@ -97,17 +97,6 @@ def recorded_imu(path: Path, device: str) -> list[ReplayMessage]:
 def _renamed(key: str, device: str) -> str:
     """``kneestream/<recorded device>/rest`` for ``device``."""
     return "/".join(["kneestream", device, *key.split("/")[2:]])
-
-
-def replay_recordings(session: zenoh.Session, args: argparse.Namespace, stop: threading.Event) -> int:
-    """``kneestream replay session.mcap``: the recorded batches again, with their recorded timing."""
-    for path in args.mocap:
-        if not is_recording(path):
-            raise ValueError(f"{path}: replay recordings ({RECORDING_SUFFIX}) and mocap files separately")
-        messages = recorded_imu(path, args.device)
-        sent = publish(session, messages, args.speed, stop, loop=args.loop)
-        print(f"{path}: {sent} messages over {messages[-1].t_s:.1f} s as recorded", file=sys.stderr)
-    return 0
 
 
 def inspect_recording(args: argparse.Namespace) -> int:
