@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LEVERS = ROOT / "training" / "levers"
+LEVERS = Path("training") / "levers"  # from the repository root, where every command runs
 
 # The short schedule every lever is compared on: 6 epochs of 65,536 windows, best-of-N from the
 # 5th, the calibration subjects out (as every shipped model), one thread. A span model of the
@@ -31,6 +31,11 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
     "shipped-data": ("the shipped full-stream recipe on the shipped folders", [*SPAN_7, "--datasets", "shipped"]),
     "more-people": ("+ cmu_amc and bandai2 (the default folders)", SPAN_7),
     "gait-cycle": ("+ more people, 57-frame context (1.1 s, span 15)", GAIT_CYCLE),
+    "point": ("+ more people, μ trained for accuracy, σ² by likelihood", [*SPAN_7, "--point-estimate"]),
+    # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
+    # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
+    # people show (the estimate's 5th percentile 17-23 deg where the truth's is 2-12).
+    "no-perturb": ("+ more people, inputs without IMU-like errors", [*SPAN_7, "--no-perturb"]),
 }
 
 
@@ -52,14 +57,14 @@ def run(recipes: list[str], folds: list[int], seeds: list[int]) -> None:
         for fold in folds:
             for recipe in recipes:
                 folder = run_dir(recipe, fold, seed)
-                if not _finished(folder):
+                if not _finished(ROOT / folder):
                     args = [*SCHEDULE, *RECIPES[recipe][1], "--leave-out-fold", str(fold), "--seed", str(seed)]
                     subprocess.run([*kneestream, "train", *args, "--run-dir", str(folder)], check=True, cwd=ROOT)
                 report = folder / "fold-score.json"
-                if not report.exists():
+                if not (ROOT / report).exists():
                     score = ["fold-score", "--weights", str(folder / "best.pt"), "--fold", str(fold)]
                     subprocess.run([*kneestream, *score, "--report", str(report)], check=True, cwd=ROOT)
-                (folder / "checkpoint.pt").unlink(missing_ok=True)  # finished: summary, metrics, best.pt stay
+                (ROOT / folder / "checkpoint.pt").unlink(missing_ok=True)  # finished: summary, metrics, best.pt stay
 
 
 def _figures(report: Path) -> dict[str, float]:
@@ -75,7 +80,7 @@ def table(folds: list[int]) -> str:
     for fold in folds:
         rows = {}
         for recipe in RECIPES:
-            reports = sorted(LEVERS.glob(f"{recipe}-f{fold}-s*/fold-score.json"))
+            reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score.json"))
             if reports:
                 rows[recipe] = [_figures(r) for r in reports]
         if not rows:
