@@ -15,16 +15,23 @@ import numpy as np
 import torch
 
 from aepm.evaluate import estimate_track
+from aepm.left_knee_bias import LeftKneeBias, corrected_right_deg
 from aepm.model import AEPM
 from aepm.splits import person_fold_files
 from aepm.windows import track_from_file
 
 
 def fold_errors_deg(
-    models: list[AEPM], preset: str, data_root: str | Path, fold: int, datasets: tuple[str, ...]
+    models: list[AEPM],
+    preset: str,
+    data_root: str | Path,
+    fold: int,
+    datasets: tuple[str, ...],
+    left_knee_bias: LeftKneeBias | None = None,
 ) -> dict[str, dict[str, list[float]]]:
     """Per dataset and category, the flexion RMSE (deg) of each of fold ``fold``'s recordings; with
-    several models (an ensemble) their mean estimates are averaged."""
+    several models (an ensemble) their mean estimates are averaged; with ``left_knee_bias`` each
+    model's estimate is corrected by the wearer's left knee (aepm/left_knee_bias.py)."""
     errors: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for file in person_fold_files(data_root, fold, datasets):
         track = track_from_file(file, preset)
@@ -33,9 +40,13 @@ def fold_errors_deg(
         # Models of different context score different first frames: all from the longest's first.
         first = max(m.config.n_frames for m in models)
         with torch.no_grad():
-            estimates = [(estimate_track(m, track, preset), first - m.config.n_frames) for m in models]
-        truth = estimates[0][0].truth_deg[estimates[0][1] :]
-        error = np.mean([e.mean_deg[skip:] for e, skip in estimates], axis=0) - truth
+            estimates = [(m, estimate_track(m, track, preset), first - m.config.n_frames) for m in models]
+        truth = estimates[0][1].truth_deg[estimates[0][2] :]
+        means = [
+            e.mean_deg if left_knee_bias is None else corrected_right_deg(m, track, preset, e.mean_deg, left_knee_bias)
+            for m, e, _ in estimates
+        ]
+        error = np.mean([mean[skip:] for mean, (_, _, skip) in zip(means, estimates, strict=True)], axis=0) - truth
         errors[file.dataset][file.category].append(float(np.sqrt(np.mean(error**2))))
     return errors
 

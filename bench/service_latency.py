@@ -155,7 +155,9 @@ def run(n_devices: int, motion_s: float, samples_per_message: int, router: bool,
         "end_to_end_ms": (float(np.median(end_to_end)), float(np.percentile(end_to_end, 99))),
         "send_lag_ms": (float(np.percentile(lag_s, 99) * 1e3), float(lag_s.max() * 1e3)),
         "view_updates_per_s": updates_per_s,
-        "record_mb_per_device_hour": _mb_per_device_hour(record_dir, n_devices, sent_s) if record_dir else None,
+        # the first daemon records: its share of the devices
+        "record_mb_per_device_hour": _mb_per_device_hour(record_dir, len(devices[::n_daemons]), sent_s)
+        if record_dir else None,
     }  # fmt: skip
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from aepm.ensemble import save_ensemble
 from aepm.fold_score import fold_errors_deg, summarise, write_report
+from aepm.left_knee_bias import MODES, LeftKneeBias
 from aepm.splits import N_PERSON_FOLDS
 from aepm.train import DEFAULT_DATASETS, parse_datasets
 from aepm.weights import load_model, sha256
@@ -16,9 +17,11 @@ from imu_pose.datasets import require_data_root
 def _fold_score(args: argparse.Namespace) -> int:
     datasets = parse_datasets(args.datasets) if args.datasets else DEFAULT_DATASETS
     models = [load_model(path) for path in args.weights]
-    errors = fold_errors_deg(models, args.sensors, require_data_root(args.data), args.fold, datasets)
+    bias = LeftKneeBias(args.left_knee_bias, args.bias_tau_s) if args.left_knee_bias else None
+    errors = fold_errors_deg(models, args.sensors, require_data_root(args.data), args.fold, datasets, bias)
     summary = summarise(errors)
     write_report(summary, args.report, fold=args.fold, sensors=args.sensors,
+                 left_knee_bias=None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s},
                  weights=[{"file": p.name, "sha256": sha256(p)} for p in args.weights])  # fmt: skip
     for dataset, entry in summary.items():
         extra = "".join(f", {k[:-4]} {v:.2f}" for k, v in entry.items() if k in ("walking_deg", "running_deg"))
@@ -40,6 +43,8 @@ def add_model_commands(commands: argparse._SubParsersAction) -> None:
     score.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
     score.add_argument("--datasets", help="as for train (default: all but hdm05)")
     score.add_argument("--report", type=Path, required=True, help="OUT.json")
+    score.add_argument("--left-knee-bias", choices=MODES, help="correct the estimate by the left knee (a lever)")
+    score.add_argument("--bias-tau-s", type=float, default=10.0, help="its slow mean's time constant (s)")
     score.set_defaults(run=_fold_score)
     ensemble = commands.add_parser("ensemble", help="one weights file of models of one shape, their samples pooled")
     ensemble.add_argument("members", type=Path, nargs="+", help="best.pt files of one recipe's seeds")

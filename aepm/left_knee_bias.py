@@ -1,0 +1,76 @@
+"""The wearer's own left knee as a reference for the bias of the right-knee estimate.
+
+On people the model never saw, its error is mostly slow: a per-person posture (a standing knee
+of 5 deg in one, 20 deg in another, the left knee alike) and a compressed range (never quite
+straight). The left knee is measured in the `full` and `sparse8` presets, so the error of an
+estimate of it can be seen while the wearer moves, and the right knee's estimate corrected by it:
+
+- ``mirror``: the same model estimates the left knee from the mirrored window (aepm/mirror.py:
+  the left leg becomes the masked right one), and the slow part of its error against the measured
+  left knee is taken off the right estimate. It assumes the model errs alike on either knee of one
+  person; it costs a second model pass per frame.
+- ``symmetry``: the slow part of (right estimate - measured left knee) is taken off: it assumes
+  the two knees flex alike on average over ``tau_s``, which walking, sitting and standing do, and
+  a one-sided task (a kneel, a step up on one leg) does not.
+
+"Slow" is a causal exponential mean with time constant ``tau_s``; no estimate uses a future frame.
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.signal import lfilter
+
+from aepm.ensemble import AEPMEnsemble
+from aepm.evaluate import estimate_track
+from aepm.mirror import mirror_permutation, mirror_windows
+from aepm.model import AEPM
+from aepm.windows import MODEL_RATE_HZ, TokenTrack, flexion_from_knee_token, knee_index
+
+MODES = ("symmetry", "mirror")
+
+
+@dataclass(frozen=True)
+class LeftKneeBias:
+    mode: str  # one of MODES
+    tau_s: float
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"left-knee bias mode {self.mode!r}: choose {', '.join(MODES)}")
+        if not self.tau_s > 0:
+            raise ValueError(f"left-knee bias tau {self.tau_s} s: must be > 0")
+
+
+def causal_mean(x: np.ndarray, tau_s: float, rate_hz: float = MODEL_RATE_HZ) -> np.ndarray:
+    """(F,) -> (F,) exponential mean of x up to and including each frame, the start normalised
+    (the first frame's mean is the first value, not a fraction of it)."""
+    alpha = 1.0 - np.exp(-1.0 / (tau_s * rate_hz))
+    smooth = ([alpha], [1.0, alpha - 1.0])  # y[i] = (1 - alpha) y[i-1] + alpha x[i]
+    return lfilter(*smooth, x) / lfilter(*smooth, np.ones_like(x, dtype=float))
+
+
+def left_knee_flexion_deg(track: TokenTrack, preset: str) -> np.ndarray:
+    """(F,) the measured left knee's flexion, from its token."""
+    left = int(mirror_permutation(preset)[knee_index(preset)])
+    return flexion_from_knee_token(track.tokens[:, left], preset)
+
+
+def mirrored(track: TokenTrack, preset: str) -> TokenTrack:
+    """The track reflected left for right: its masked knee, and its truth, the left knee."""
+    left_deg = left_knee_flexion_deg(track, preset)
+    return replace(track, tokens=mirror_windows(track.tokens, preset), knee_flexion_deg=left_deg, thigh_quats=None)
+
+
+def corrected_right_deg(
+    model: AEPM | AEPMEnsemble, track: TokenTrack, preset: str, right_mean_deg: np.ndarray, bias: LeftKneeBias
+) -> np.ndarray:
+    """(F',) the right knee's mean estimate (frames ``n_frames - 1`` on, as estimate_track) less
+    the slow part of the left knee's error."""
+    first = model.config.n_frames - 1
+    left_measured = left_knee_flexion_deg(track, preset)[first:]
+    if bias.mode == "mirror":
+        reference_error = estimate_track(model, mirrored(track, preset), preset).mean_deg - left_measured
+    else:
+        reference_error = right_mean_deg - left_measured
+    return right_mean_deg - causal_mean(reference_error, bias.tau_s)

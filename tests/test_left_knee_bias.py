@@ -1,0 +1,73 @@
+"""The left-knee bias correction (aepm/left_knee_bias.py): its slow mean is causal and exact, the
+mirrored track's masked knee is the left one, and a constant bias of the reference is removed."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from aepm.evaluate import estimate_track
+from aepm.left_knee_bias import LeftKneeBias, causal_mean, corrected_right_deg, left_knee_flexion_deg, mirrored
+from aepm.mirror import mirror_permutation, mirror_windows
+from aepm.model import AEPM, AEPMConfig
+from aepm.windows import TokenTrack, knee_index, n_tokens
+
+
+def test_the_slow_mean_is_a_normalised_causal_exponential_mean():
+    x = np.random.default_rng(0).normal(size=300)
+    alpha = 1.0 - np.exp(-1.0 / (2.0 * 50.0))
+    expected, acc, weight = [], 0.0, 0.0
+    for value in x:
+        acc, weight = (1 - alpha) * acc + alpha * value, (1 - alpha) * weight + alpha
+        expected.append(acc / weight)
+    np.testing.assert_allclose(causal_mean(x, 2.0), expected, rtol=1e-10)
+    assert causal_mean(x, 2.0)[0] == pytest.approx(x[0])
+    changed = x.copy()
+    changed[200:] += 50.0  # a later frame changes nothing before it
+    np.testing.assert_array_equal(causal_mean(changed, 2.0)[:200], causal_mean(x, 2.0)[:200])
+
+
+def _track_with_knees(right_deg: np.ndarray, left_deg: np.ndarray) -> TokenTrack:
+    tokens = np.random.default_rng(1).normal(size=(len(right_deg), n_tokens("full"), 3)).astype(np.float32) * 0.2
+    right, left = knee_index("full"), int(mirror_permutation("full")[knee_index("full")])
+    for index, flexion in ((right, right_deg), (left, left_deg)):
+        tokens[:, index] = Rotation.from_euler("X", flexion[:, None], degrees=True).as_rotvec()
+    return TokenTrack("synthetic", "walking", tokens, right_deg)
+
+
+def test_the_mirrored_track_estimates_the_left_knee():
+    right, left = np.linspace(5, 60, 80), np.linspace(40, 10, 80)
+    track = _track_with_knees(right, left)
+    np.testing.assert_allclose(left_knee_flexion_deg(track, "full"), left, atol=1e-4)
+    flipped = mirrored(track, "full")
+    np.testing.assert_allclose(flipped.knee_flexion_deg, left, atol=1e-4)
+    # the knee the model masks and estimates is now the left one: its flexion survives the mirror
+    np.testing.assert_allclose(left_knee_flexion_deg(flipped, "full"), right, atol=1e-4)
+
+
+def test_a_constant_offset_of_both_knees_is_taken_off_by_symmetry():
+    model = AEPM(AEPMConfig(n_tokens=n_tokens("full"), knee_index=knee_index("full"), n_heads=2)).eval()
+    left = 20.0 + 10.0 * np.sin(np.linspace(0, 12, 400))
+    track, first = _track_with_knees(left.copy(), left), model.config.n_frames - 1
+    estimate = left[first:] + 7.0  # an estimate 7 deg too flexed where the knees flex alike
+    corrected = corrected_right_deg(model, track, "full", estimate, LeftKneeBias("symmetry", 1.0))
+    np.testing.assert_allclose(corrected, left[first:], atol=1e-9)
+
+
+def test_on_a_symmetric_body_the_mirrored_pass_sees_the_right_estimates_error():
+    model = AEPM(AEPMConfig(n_tokens=n_tokens("full"), knee_index=knee_index("full"), n_heads=2)).eval()
+    knee_deg = 20.0 + 10.0 * np.sin(np.linspace(0, 12, 200))
+    track = _track_with_knees(knee_deg, knee_deg)
+    symmetric = (track.tokens + mirror_windows(track.tokens, "full")) / 2  # its own mirror image
+    track = TokenTrack("synthetic", "walking", symmetric.astype(np.float32), knee_deg)
+    estimate = estimate_track(model, track, "full").mean_deg
+    # a slow mean this fast is the error itself: what is left is the truth
+    corrected = corrected_right_deg(model, track, "full", estimate, LeftKneeBias("mirror", 1e-4))
+    np.testing.assert_allclose(corrected, knee_deg[model.config.n_frames - 1 :], atol=1e-3)
+    assert np.abs(estimate - knee_deg[model.config.n_frames - 1 :]).max() > 1.0  # there was an error
+
+
+def test_a_bias_setting_outside_its_range_is_refused():
+    with pytest.raises(ValueError, match="choose symmetry, mirror"):
+        LeftKneeBias("median", 10.0)
+    with pytest.raises(ValueError, match="must be > 0"):
+        LeftKneeBias("mirror", 0.0)
