@@ -1,17 +1,21 @@
 """A burst: one device's sensors at 10 times their message rate for 10 s, into a running daemon.
 
 The suit (Human3.6M S5 walking_1, 12 IMUs at 100 Hz, 5 samples per message) is published by a
-separate process at 10x real time, looping, and then, as a burst ends, in real time for 3 s; the
-daemon (in this process, its inbox bounded to ``--max-queued`` messages) cannot keep up and must
-drop, oldest first. Prints the messages sent,
-accepted and dropped, the memory of this process before, at the peak and after, how long status
-queries took during the burst, and the latency of the estimates published during it.
+separate process at 10x real time, looping; the daemon (in this process, its inbox bounded to
+``--max-queued`` messages) cannot keep up and must drop, oldest first. Then, as a burst ends,
+the suit goes on in real time: until the daemon has published ``TAIL_IN_PRESENT_S`` of frames
+in the present (how soon that is depends on the machine: the backlog is worked off at the
+daemon's speed), at most ``MAX_TAIL_S``. Prints the messages sent, accepted and dropped, the
+memory of this process before, at the peak and after, how long status queries took during the
+burst, the latency of the estimates published during it, and how long after the burst the
+daemon was back in the present.
 
     python bench/service_burst.py [--max-queued 2000]
 """
 
 import argparse
 import json
+import math
 import re
 import socket
 import subprocess
@@ -23,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from aepm.weights import default_weights, load_model
+from aepm.windows import MODEL_RATE_HZ
 from imu_pose.datasets import NO_SHARED_DATA, default_data_root
 from service.daemon import Daemon
 from service.settings import load_settings
@@ -30,7 +35,7 @@ from service.traffic import messages_accounted
 from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
 PUBLISHER = """
-import json, sys, time
+import json, sys, threading, time
 import zenoh
 from imu_pose.datasets import describe
 from imu_pose.noise import NOISE_PROFILES
@@ -42,6 +47,8 @@ from service.zenoh_session import EPHEMERAL_LOOPBACK, open_session
 
 endpoint, file = sys.argv[1], sys.argv[2]
 speed, seconds, tail_s = (float(a) for a in sys.argv[3:6])
+stop = threading.Event()  # a line on stdin ends the tail: the daemon is back in the present
+threading.Thread(target=lambda: (sys.stdin.readline(), stop.set()), daemon=True).start()
 known = describe(file)
 recording = load_recording(known.path, known.format, known.rig, rate_hz=known.rate_hz)
 suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=0)
@@ -51,13 +58,13 @@ session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
 time.sleep(1.0)
 print("start", flush=True)
 # The burst: `seconds` of wall time at `speed`; then, as a real burst ends, the suit goes on in
-# real time for `tail_s` (sensor time runs on from where the burst left it).
+# real time until stopped, at most `tail_s` (sensor time runs on from where the burst left it).
 burst_end_s = speed * seconds  # sensor time at which the burst ends
 sent, offset_s, started, last_t_s = 0, 0.0, time.perf_counter(), 0.0
 while last_t_s < burst_end_s + tail_s:
     for m in messages:
         t_s = m.t_s + offset_s
-        if t_s > burst_end_s + tail_s:
+        if t_s > burst_end_s + tail_s or (stop.is_set() and t_s > burst_end_s):
             break
         due = started + t_s / speed if t_s <= burst_end_s else started + seconds + (t_s - burst_end_s)
         if (delay := due - time.perf_counter()) > 0:
@@ -84,10 +91,24 @@ def rss_mb() -> float:
     return int(re.search(r"VmRSS:\s+(\d+)", Path("/proc/self/status").read_text()).group(1)) / 1024
 
 
-def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, seconds: float = 10.0,
-          tail_s: float = 3.0) -> dict:  # fmt: skip
-    """Run the burst, then ``tail_s`` of the suit in real time; returns its figures and the
-    device's status after the daemon has drained."""
+TAIL_IN_PRESENT_S = 1.5  # of frames published after the burst, in the present, before the tail ends
+MAX_TAIL_S = 60.0  # a daemon not back in the present by then never is: the tail ends all the same
+
+
+def back_in_present_s(estimates: list[dict], burst_end_s: float) -> float:
+    """Sensor time after ``burst_end_s`` of the first frame published (ok or degraded) after the
+    burst, from which on every frame was published: the daemon back in the present; inf if none."""
+    after = [e["t"] for e in estimates if e["t"] > burst_end_s and e["status"] in ("ok", "degraded")]
+    for k in range(len(after) - 1, 0, -1):
+        if not math.isclose(after[k] - after[k - 1], 1 / MODEL_RATE_HZ, abs_tol=1e-6):
+            return after[k] - burst_end_s
+    return after[0] - burst_end_s if after else math.inf
+
+
+def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, seconds: float = 10.0) -> dict:
+    """Run the burst, then the suit in real time until the daemon has published
+    ``TAIL_IN_PRESENT_S`` of frames in a row after it; returns its figures and the device's status
+    after the daemon has drained."""
     settings = load_settings(device="burst", listen=[endpoint], max_queued_messages=max_queued, input_timeout_s=30.0)
     daemon = Daemon(settings, load_model(default_weights("full")))
     session = open_session("peer", [EPHEMERAL_LOOPBACK], [endpoint])
@@ -96,10 +117,12 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
                                             lambda s: estimates.append(json.loads(s.payload.to_bytes())))  # fmt: skip
     before_mb, peak_mb, status_s, queued = rss_mb(), 0.0, [], []
     file = data_root / "h36m/S5/walking_1.txt.xz"
-    arguments = [endpoint, str(file), str(speed), str(seconds), str(tail_s)]
-    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, *arguments], stdout=subprocess.PIPE, text=True)
-    assert publisher.stdout is not None
+    arguments = [endpoint, str(file), str(speed), str(seconds), str(MAX_TAIL_S)]
+    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, *arguments], stdin=subprocess.PIPE,
+                                 stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert publisher.stdout is not None and publisher.stdin is not None
     publisher.stdout.readline()
+    burst_end_s, stopped = speed * seconds, False
     done = threading.Event()
     result: list[str] = []
     reader = threading.Thread(target=lambda: (result.append(publisher.stdout.readline()), done.set()))
@@ -111,8 +134,14 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
         if replies:
             queued.append(json.loads(replies[0].ok.payload.to_bytes())["queued"])
         peak_mb = max(peak_mb, rss_mb())
-    during = len(estimates)
+        so_far = list(estimates)  # the subscriber's thread appends meanwhile
+        in_present_s = so_far[-1]["t"] - burst_end_s - back_in_present_s(so_far, burst_end_s) if so_far else 0.0
+        if not stopped and in_present_s >= TAIL_IN_PRESENT_S:
+            publisher.stdin.write("stop\n")
+            publisher.stdin.flush()
+            stopped = True
     publisher.wait(timeout=30)
+    publisher.stdin.close()
     sent, last_sent_t_s, burst_sent = int(result[0].split()[0]), float(result[0].split()[1]), int(result[0].split()[2])
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and messages_accounted(daemon.all_counters()) < sent:
@@ -128,12 +157,14 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
     subscriber.undeclare()
     session.close()
     daemon.close()
-    latency = np.array([e["latency_ms"] for e in estimates[:during] if e["status"] in ("ok", "degraded")])
+    published = [e for e in estimates if e["status"] in ("ok", "degraded")]
+    latency = np.array([e["latency_ms"] for e in published if e["t"] <= burst_end_s])
     return {
         "sent": sent, "last_sent_t_s": last_sent_t_s, "rate_per_s": burst_sent / seconds, "status": status,
         "queued_max": max(queued, default=0),
         "rss_mb": (before_mb, peak_mb, rss_mb()), "status_reply_s": max(status_s, default=float("inf")),
-        "estimates": estimates, "latency_ms": latency,
+        "estimates": estimates, "latency_ms": latency, "burst_end_s": burst_end_s,
+        "back_in_present_s": back_in_present_s(estimates, burst_end_s),
     }  # fmt: skip
 
 
@@ -156,6 +187,7 @@ def main() -> None:
     if len(r["latency_ms"]):
         print(f"latency of estimates during the burst (ms): median {np.median(r['latency_ms']):.0f}, "
               f"p99 {np.percentile(r['latency_ms'], 99):.0f}")  # fmt: skip
+    print(f"back in the present {r['back_in_present_s']:.2f} s after the burst (the suit in real time by then)")
 
 
 if __name__ == "__main__":

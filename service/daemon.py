@@ -24,8 +24,9 @@ A calibration restarts only on an explicit request on the exact key, at most onc
 ``calibrate_min_interval_s``; a clock restart needs most sensors on the new clock for
 ``RESTART_SPAN_S`` of wall time with samples enough for the rate, while the old clock has lost
 its majority; every batch's time stamps are checked against the IMU rate
-(``service.sample_timing``); and after the daemon itself stood still, frames older than
-``max_queue_age_s`` are skipped, not published late (``_stalled``).
+(``service.sample_timing``); and after the daemon's process stood still (``service.stall_watch``:
+stopped, not merely busy), frames older than ``max_queue_age_s`` are skipped, not published late
+(``_stalled``).
 """
 
 import json
@@ -74,6 +75,7 @@ from service.pipeline import (
 from service.sample_timing import SampleTiming
 from service.sensor_clock import SensorClockWatch, SensorOffsets
 from service.settings import ServeSettings
+from service.stall_watch import StallWatch
 from service.traffic import (
     CalibrateRateLimit,
     TrafficCounters,
@@ -92,6 +94,7 @@ CALIBRATING_EVERY_S = 0.1  # sensor time between "calibrating" messages
 NO_INPUT_EVERY_S = 0.1  # wall time between "no_input" messages
 MEANINGLESS_VAR_DEG2 = 1.0e4  # the variance of a message whose angle means nothing
 ZENOH_HEADROOM_BYTES = 65_536  # Zenoh's limit on a reassembled message: the payload's, plus key and headers
+STALL_TICK_S = 0.05  # the stall watch's tick (service.stall_watch)
 STALL_RECKONING_S = 2.0  # after a stall, frames are judged by the device's clock for its length and this
 MAX_MESSAGES_PER_PASS = 256  # bounds how long a frame waits for the messages drained with it
 LOG_EVERY_S = 1.0  # at most one log line per rejection reason and device per second
@@ -152,6 +155,9 @@ class Daemon:
                 self.session.liveliness().declare_subscriber(f"kneestream/{key}/daemon/*", self._on_daemon,
                                                              history=True),
             ]  # fmt: skip
+        # A stop of half the queue age is a stall: what Zenoh held meanwhile is at most that late.
+        stall_s = settings.max_queue_age_s / 2
+        self._stall_watch = StallWatch(stall_s, self._stalled, tick_s=min(STALL_TICK_S, stall_s / 2))
         self._worker.start()
         started = {"event": "serving", "devices": settings.served, "sensors": settings.sensors,
                    "mode": settings.mode, "listen": settings.listen, "connect": settings.connect}  # fmt: skip
@@ -339,14 +345,11 @@ class Daemon:
         torch.set_num_threads(1)
         if self.settings.worker_priority:
             self._raise_priority(self.settings.worker_priority)
-        # The worker stands still with the process (SIGSTOP, a long pause) and so sees it: a wait
-        # for messages far beyond its timeout, or a pass far beyond max_queue_age_s (``_stalled``).
-        max_age_s, mark = self.settings.max_queue_age_s, time.perf_counter()
+        max_age_s = self.settings.max_queue_age_s
         while not self._inbox.closed:
             pending: list[tuple[DeviceState, DevicePipeline, PendingFrame]] = []
             items = self._inbox.take(NO_INPUT_EVERY_S, MAX_MESSAGES_PER_PASS)
-            if (taken := time.perf_counter()) - mark > NO_INPUT_EVERY_S + max_age_s:
-                self._stalled(mark, taken)
+            self._stall_watch.check()  # the process may have stood still since: known before these are judged
             for item in items:
                 with self._lock:  # per message: a status query waits for one at most
                     if time.perf_counter() - item.received_s > max_age_s:
@@ -365,8 +368,6 @@ class Daemon:
                     self._watch_inputs()
                 except Exception:
                     self._internal_error(None)
-            if (mark := time.perf_counter()) - taken > max_age_s:
-                self._stalled(taken, mark)
 
     def _raise_priority(self, priority: int) -> None:
         """This thread (the worker) on the real-time scheduler, where the system allows it."""
@@ -394,7 +395,7 @@ class Daemon:
         log.exception(json.dumps({"event": "internal_error", "device": name}))
 
     def _stalled(self, stalled_from_s: float, resumed_s: float) -> None:
-        """The worker stood still from ``stalled_from_s`` to ``resumed_s`` (wall): what Zenoh held
+        """The process stood still from ``stalled_from_s`` to ``resumed_s`` (wall): what Zenoh held
         meanwhile arrives at once, stamped as fresh. Until that backlog is worked off, each
         device's frames are judged by its own clock as it ran before (``DeviceState.stall_anchor``):
         those over ``max_queue_age_s`` late are skipped and counted, never published."""
@@ -547,6 +548,7 @@ class Daemon:
         thighs = iter(self.thigh_estimator.estimate_windows(np.stack(thigh_windows))
                       if self.thigh_estimator and thigh_windows else ())  # fmt: skip
         timeout_s, max_age_s = self.settings.input_timeout_s, self.settings.max_queue_age_s
+        self._stall_watch.check()  # a stop during the model's run: its frames judged as a stall's
         for k, (device, pipeline, frame) in enumerate(pending):
             aepm = samples.get(k)
             thigh = None if frame.thigh_window is None else RawEstimate(*next(thighs))
@@ -624,6 +626,7 @@ class Daemon:
         """Finish the queued messages, then undeclare everything and close the session."""
         self._inbox.close()
         self._worker.join(timeout=5.0)
+        self._stall_watch.close()
         for entity in (*self._entities, *self._publishers.values(), *self._event_publishers.values()):
             entity.undeclare()
         self.session.close()

@@ -5,7 +5,7 @@ import time
 import numpy as np
 
 from aepm.windows import MODEL_RATE_HZ
-from bench.service_burst import burst
+from bench.service_burst import MAX_TAIL_S, TAIL_IN_PRESENT_S, burst
 from service.inbox import Inbound, Inbox
 from service.settings import ServeSettings
 from service.traffic import messages_accounted
@@ -50,13 +50,17 @@ def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_r
     assert r["status_reply_s"] < 2.0  # the daemon answers while it drowns
     estimates = [e for e in r["estimates"] if e["status"] != "calibrating"]
     assert all(np.isfinite(e["angle_deg"]) and e["var_deg2"] > 0 for e in estimates)
-    # The burst ends as a real one does, the suit going on in real time: once the inbox holds
-    # nothing older than max_queue_age_s, the daemon is back in the present. The last frame the
-    # suit completed is published (none of its end lost: the frame of the grid behind every sensor's
-    # newest sample: within a batch and a frame of it), and in time: within max_queue_age_s of its
-    # message, by the daemon's own clock.
+    # The burst ends as a real one does, the suit going on in real time until the daemon has
+    # published TAIL_IN_PRESENT_S of frames in a row after it (how soon depends on the machine, not
+    # on chance: the backlog is worked off at the daemon's speed; MAX_TAIL_S at most). The last
+    # frame the suit completed is published (none of its end lost: the frame of the grid behind
+    # every sensor's newest sample, within a batch and a frame of it), and in time: within
+    # max_queue_age_s of its message, by the daemon's own clock.
+    assert r["back_in_present_s"] < MAX_TAIL_S - TAIL_IN_PRESENT_S, r["back_in_present_s"]
     assert r["last_sent_t_s"] - BATCH_S - 1 / MODEL_RATE_HZ <= estimates[-1]["t"] <= r["last_sent_t_s"]
     assert estimates[-1]["status"] in ("ok", "degraded") and estimates[-1]["latency_ms"] < 1e3 * MAX_QUEUE_AGE_S
-    # and every frame of the tail's last second, once each (the burst's backlog long gone)
-    tail = [e["t"] for e in estimates if e["t"] > r["last_sent_t_s"] - 1.0]
-    np.testing.assert_allclose(np.diff(tail), 1 / MODEL_RATE_HZ, atol=1e-6)
+    # and from its return to the present to the tail's end, every frame once (back_in_present_s:
+    # the run of consecutive frames the estimates end on) and in time, none lost after the stop
+    tail = [e for e in estimates if e["t"] >= r["burst_end_s"] + r["back_in_present_s"] - 1e-9]
+    assert tail[-1]["t"] - tail[0]["t"] >= TAIL_IN_PRESENT_S - 1e-9
+    assert all(e["latency_ms"] < 1e3 * MAX_QUEUE_AGE_S for e in tail), max(e["latency_ms"] for e in tail)
