@@ -560,6 +560,9 @@ class Daemon:
                 estimate = pipeline.finish(frame, aepm, thigh, following.get(k))
                 if estimate is None or pipeline is not device.pipeline:
                     continue
+                if estimate.latency_ms > 1e3 * max_age_s:  # it came late in the fusion: the stamp it carries decides
+                    device.counters["frames_skipped_late"] += 1
+                    continue
                 if estimate.status == "ok" and not device.all_heard_since(
                     self.preset.segments, frame.received_s - timeout_s
                 ):

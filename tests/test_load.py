@@ -58,9 +58,9 @@ def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_r
     # max_queue_age_s of its message, by the daemon's own clock.
     assert r["back_in_present_s"] < MAX_TAIL_S - TAIL_IN_PRESENT_S, r["back_in_present_s"]
     assert r["last_sent_t_s"] - BATCH_S - 1 / MODEL_RATE_HZ <= estimates[-1]["t"] <= r["last_sent_t_s"]
-    assert estimates[-1]["status"] in ("ok", "degraded") and estimates[-1]["latency_ms"] < 1e3 * MAX_QUEUE_AGE_S
+    assert estimates[-1]["status"] in ("ok", "degraded") and estimates[-1]["latency_ms"] <= 1e3 * MAX_QUEUE_AGE_S
     # and from its return to the present to the tail's end, every frame once (back_in_present_s:
     # the run of consecutive frames the estimates end on) and in time, none lost after the stop
     tail = [e for e in estimates if e["t"] >= r["burst_end_s"] + r["back_in_present_s"] - 1e-9]
     assert tail[-1]["t"] - tail[0]["t"] >= TAIL_IN_PRESENT_S - 1e-9
-    assert all(e["latency_ms"] < 1e3 * MAX_QUEUE_AGE_S for e in tail), max(e["latency_ms"] for e in tail)
+    assert all(e["latency_ms"] <= 1e3 * MAX_QUEUE_AGE_S for e in tail), max(e["latency_ms"] for e in tail)
