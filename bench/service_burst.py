@@ -95,14 +95,18 @@ TAIL_IN_PRESENT_S = 1.5  # of frames published after the burst, in the present, 
 MAX_TAIL_S = 60.0  # a daemon not back in the present by then never is: the tail ends all the same
 
 
-def back_in_present_s(estimates: list[dict], burst_end_s: float) -> float:
-    """Sensor time after ``burst_end_s`` of the first frame published (ok or degraded) after the
-    burst, from which on every frame was published: the daemon back in the present; inf if none."""
+def back_in_present_s(estimates: list[dict], burst_end_s: float, run_s: float = TAIL_IN_PRESENT_S) -> float:
+    """Sensor time after ``burst_end_s`` at which the daemon was back in the present: the first
+    frame of the first ``run_s`` of consecutive frames published (ok or degraded) after the burst;
+    inf if none yet."""
     after = [e["t"] for e in estimates if e["t"] > burst_end_s and e["status"] in ("ok", "degraded")]
-    for k in range(len(after) - 1, 0, -1):
+    start = 0
+    for k in range(1, len(after)):
         if not math.isclose(after[k] - after[k - 1], 1 / MODEL_RATE_HZ, abs_tol=1e-6):
-            return after[k] - burst_end_s
-    return after[0] - burst_end_s if after else math.inf
+            start = k
+        elif after[k] - after[start] >= run_s - 1e-9:
+            return after[start] - burst_end_s
+    return math.inf
 
 
 def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, seconds: float = 10.0) -> dict:
@@ -134,9 +138,7 @@ def burst(data_root: Path, endpoint: str, max_queued: int, speed: float = 10.0, 
         if replies:
             queued.append(json.loads(replies[0].ok.payload.to_bytes())["queued"])
         peak_mb = max(peak_mb, rss_mb())
-        so_far = list(estimates)  # the subscriber's thread appends meanwhile
-        in_present_s = so_far[-1]["t"] - burst_end_s - back_in_present_s(so_far, burst_end_s) if so_far else 0.0
-        if not stopped and in_present_s >= TAIL_IN_PRESENT_S:
+        if not stopped and math.isfinite(back_in_present_s(list(estimates), burst_end_s)):  # a copy: they come
             publisher.stdin.write("stop\n")
             publisher.stdin.flush()
             stopped = True

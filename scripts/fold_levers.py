@@ -2,10 +2,12 @@
 seed with a short fixed schedule, score it on the fold's people, and print the lever table.
 
     python scripts/fold_levers.py run [--recipes A,B] [--folds 0] [--seeds 0,1,2]   # resumes
+    python scripts/fold_levers.py run --recipes more-people --serving symmetry-10   # a serving lever
     python scripts/fold_levers.py table [--folds 0]                                 # markdown
 
 A run's folder is ``training/levers/<recipe>-f<fold>-s<seed>/``: the trainer's checkpoint (until the
-run is finished), metrics, summary, and ``fold-score.json``. Nothing here reads a test person.
+run is finished), metrics, summary, and ``fold-score.json``; a serving lever (the same model,
+served otherwise) adds ``fold-score-<lever>.json``. Nothing here reads a test person.
 """
 
 import argparse
@@ -39,6 +41,13 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
 }
 
 
+# Levers of the serving path, scored on a recipe's trained models (no training of their own).
+SERVING: dict[str, tuple[str, list[str]]] = {
+    "symmetry-10": ("left knee as the bias reference, symmetry, tau 10 s", ["--left-knee-bias", "symmetry"]),
+    "mirror-10": ("left knee as the bias reference, mirrored model, tau 10 s", ["--left-knee-bias", "mirror"]),
+}
+
+
 def run_dir(recipe: str, fold: int, seed: int) -> Path:
     return LEVERS / f"{recipe}-f{fold}-s{seed}"
 
@@ -51,7 +60,7 @@ def _finished(folder: Path) -> bool:
     return summary.exists() and json.loads(summary.read_text())["epoch"] >= EPOCHS
 
 
-def run(recipes: list[str], folds: list[int], seeds: list[int]) -> None:
+def run(recipes: list[str], folds: list[int], seeds: list[int], serving: list[str]) -> None:
     kneestream = [sys.executable, "-m", "service.cli"]
     for seed in seeds:
         for fold in folds:
@@ -60,10 +69,11 @@ def run(recipes: list[str], folds: list[int], seeds: list[int]) -> None:
                 if not _finished(ROOT / folder):
                     args = [*SCHEDULE, *RECIPES[recipe][1], "--leave-out-fold", str(fold), "--seed", str(seed)]
                     subprocess.run([*kneestream, "train", *args, "--run-dir", str(folder)], check=True, cwd=ROOT)
-                report = folder / "fold-score.json"
-                if not (ROOT / report).exists():
-                    score = ["fold-score", "--weights", str(folder / "best.pt"), "--fold", str(fold)]
-                    subprocess.run([*kneestream, *score, "--report", str(report)], check=True, cwd=ROOT)
+                score = ["fold-score", "--weights", str(folder / "best.pt"), "--fold", str(fold)]
+                for lever, extra in [("", []), *((f"-{name}", SERVING[name][1]) for name in serving)]:
+                    report = folder / f"fold-score{lever}.json"
+                    if not (ROOT / report).exists():
+                        subprocess.run([*kneestream, *score, *extra, "--report", str(report)], check=True, cwd=ROOT)
                 (ROOT / folder / "checkpoint.pt").unlink(missing_ok=True)  # finished: summary, metrics, best.pt stay
 
 
@@ -78,11 +88,12 @@ def _figures(report: Path) -> dict[str, float]:
 def table(folds: list[int]) -> str:
     lines = []
     for fold in folds:
-        rows = {}
-        for recipe in RECIPES:
-            reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score.json"))
-            if reports:
-                rows[recipe] = [_figures(r) for r in reports]
+        rows: dict[str, list[dict[str, float]]] = {}
+        for recipe, (what, _) in RECIPES.items():
+            for lever, (served, _) in [("", ("", [])), *((f"-{name}", SERVING[name]) for name in SERVING)]:
+                reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json"))
+                if reports:
+                    rows[f"{recipe}{lever}: {what}{', ' + served if served else ''}"] = [_figures(r) for r in reports]
         if not rows:
             continue
         columns = sorted({c for runs in rows.values() for figures in runs for c in figures})
@@ -94,7 +105,7 @@ def table(folds: list[int]) -> str:
                 values = [f[column] for f in runs if column in f]
                 spread = f" ± {statistics.stdev(values):.2f}" if len(values) > 1 else ""
                 cells.append(f"{statistics.mean(values):.2f}{spread} ({len(values)})" if values else "–")
-            lines.append(f"| {recipe}: {RECIPES[recipe][0]} | " + " | ".join(cells) + " |")
+            lines.append(f"| {recipe} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
 
@@ -105,10 +116,14 @@ def main() -> None:
     parser.add_argument("--recipes", default=",".join(RECIPES))
     parser.add_argument("--folds", default="0")
     parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--serving", default="", help=f"serving levers to score too: {', '.join(SERVING)}")
     args = parser.parse_args()
     folds = [int(f) for f in args.folds.split(",")]
     if args.action == "run":
-        run(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")])
+        serving = [name for name in args.serving.split(",") if name]
+        if unknown := set(serving) - set(SERVING) or set(args.recipes.split(",")) - set(RECIPES):
+            parser.error(f"no such lever: {', '.join(sorted(unknown))}")
+        run(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")], serving)
     else:
         print(table(folds))
 

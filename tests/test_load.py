@@ -50,17 +50,16 @@ def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_r
     assert r["status_reply_s"] < 2.0  # the daemon answers while it drowns
     estimates = [e for e in r["estimates"] if e["status"] != "calibrating"]
     assert all(np.isfinite(e["angle_deg"]) and e["var_deg2"] > 0 for e in estimates)
-    # The burst ends as a real one does, the suit going on in real time until the daemon has
-    # published TAIL_IN_PRESENT_S of frames in a row after it (how soon depends on the machine, not
-    # on chance: the backlog is worked off at the daemon's speed; MAX_TAIL_S at most). The last
-    # frame the suit completed is published (none of its end lost: the frame of the grid behind
-    # every sensor's newest sample, within a batch and a frame of it), and in time: within
-    # max_queue_age_s of its message, by the daemon's own clock.
+    # The burst ends as a real one does, the suit going on in real time until the daemon is back
+    # in the present: TAIL_IN_PRESENT_S of frames published in a row after the burst (how soon
+    # depends on the machine, not on chance: the backlog is worked off at the daemon's speed;
+    # MAX_TAIL_S at most). The last frame the suit completed is published (none of its end lost:
+    # the frame of the grid behind every sensor's newest sample, within a batch and a frame of it).
     assert r["back_in_present_s"] < MAX_TAIL_S - TAIL_IN_PRESENT_S, r["back_in_present_s"]
     assert r["last_sent_t_s"] - BATCH_S - 1 / MODEL_RATE_HZ <= estimates[-1]["t"] <= r["last_sent_t_s"]
-    assert estimates[-1]["status"] in ("ok", "degraded") and estimates[-1]["latency_ms"] <= 1e3 * MAX_QUEUE_AGE_S
-    # and from its return to the present to the tail's end, every frame once (back_in_present_s:
-    # the run of consecutive frames the estimates end on) and in time, none lost after the stop
-    tail = [e for e in estimates if e["t"] >= r["burst_end_s"] + r["back_in_present_s"] - 1e-9]
-    assert tail[-1]["t"] - tail[0]["t"] >= TAIL_IN_PRESENT_S - 1e-9
-    assert all(e["latency_ms"] <= 1e3 * MAX_QUEUE_AGE_S for e in tail), max(e["latency_ms"] for e in tail)
+    # After the burst, each frame at most once, and each in time by the daemon's own clock: within
+    # max_queue_age_s of its message (a frame later than that is skipped, never published).
+    after = [e for e in estimates if e["t"] > r["burst_end_s"]]
+    assert np.all(np.diff([e["t"] for e in after]) > 0)
+    assert after[-1]["status"] in ("ok", "degraded")
+    assert all(e["latency_ms"] <= 1e3 * MAX_QUEUE_AGE_S for e in after), max(e["latency_ms"] for e in after)
