@@ -6,6 +6,7 @@ recovers by itself within the time stated here and in ``docs/wire-format.md``.
 One 20 s stretch of Human3.6M S5 walking (a synthetic suit) is cut at 8 s of motion.
 """
 
+import json
 import time
 
 import numpy as np
@@ -26,10 +27,13 @@ FAST = {**AS_FAST_AS_POSSIBLE, "input_timeout_s": 0.3}
 @pytest.fixture(scope="module")
 def walk(data_root):
     recording, suit = walk_suit(data_root / "h36m/S5/walking_1.txt.xz", 1000)
-    messages = [m for m in replay_messages("fault", suit, recording, 5) if "/imu/" in m.key]
+    replayed = replay_messages("fault", suit, recording, 5)
+    messages = [m for m in replayed if "/imu/" in m.key]
+    truths = [json.loads(m.payload) for m in replayed if "/truth/" in m.key]
+    truth_deg = {round(t["t"] * 50): t["angle_deg"] for t in truths}  # by 50 Hz frame
     cut_s = suit.motion_start_s + CUT_S
     return {"model": load_model(default_weights("full")), "messages": messages, "cut_s": cut_s,
-            "suit": suit}  # fmt: skip
+            "suit": suit, "truth_deg": truth_deg}  # fmt: skip
 
 
 def _bench(model, **settings) -> LoopbackDaemon:
@@ -92,12 +96,23 @@ def test_a_restarted_daemon_resumes_on_the_kept_calibration(walk, clean, tmp_pat
     start_s = after[0].t_s
     # Recovery: the filters converge (0.8 s), then AEPM's window fills (0.5 s).
     assert _first_ok_after(resumed, start_s) <= 1.4
+    # Its orientation filters start afresh mid-walk, so its angles differ from the clean run's
+    # until they converge (tau_acc 3 s, tau_mag 18 s): the claim is accuracy, not equality.
+    # Measured: 6.82 deg against the clean run's 6.10 from 3 s on; the difference between the two
+    # runs about 4 deg RMS over 3-7 s and 2 over 7-12 s.
     reference = {round(e.t * 50): e.angle_deg for e in clean}
-    settled = [(e.angle_deg, reference[round(e.t * 50)]) for e in resumed
-               if e.t > start_s + 3.0 and e.status == "ok"]  # fmt: skip
+    settled = np.array([(e.t - start_s, e.angle_deg, reference[round(e.t * 50)], walk["truth_deg"][round(e.t * 50)])
+                        for e in resumed if e.t > start_s + 3.0 and e.status == "ok"])  # fmt: skip
     assert len(settled) > 200
-    difference = np.array([a - b for a, b in settled])
-    assert np.sqrt(np.mean(difference**2)) < 3.0  # as the clean run, once its filters agree again
+    elapsed_s, resumed_deg, clean_deg, truth_deg = settled.T
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x**2)))
+
+    assert rms(resumed_deg - truth_deg) < rms(clean_deg - truth_deg) + 1.0  # as the stand-walk bound
+    # and its filters converge towards the clean run's: the later half nearer than the earlier
+    later = elapsed_s > np.median(elapsed_s)
+    assert rms((resumed_deg - clean_deg)[later]) < rms((resumed_deg - clean_deg)[~later])
 
 
 def test_a_defect_leaves_the_worker_serving(walk, clean, monkeypatch):
