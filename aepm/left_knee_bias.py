@@ -13,7 +13,12 @@ estimate of it can be seen while the wearer moves, and the right knee's estimate
   the two knees flex alike on average over ``tau_s``, which walking, sitting and standing do, and
   a one-sided task (a kneel, a step up on one leg) does not.
 
-"Slow" is a causal exponential mean with time constant ``tau_s``; no estimate uses a future frame.
+"Slow" is a causal exponential mean with time constant ``tau_s`` that starts from no bias: the
+correction grows as the evidence does (1 - e^(-t/tau_s) of the mean error after t s). Normalised
+to its start instead, the first seconds' correction was the knees' instantaneous difference, half
+a gait cycle apart in a walk: on the short CMU walks of fold 0 that made the point model's error
+10.7 deg into 17.6, where starting from zero takes it to 10.3 (docs/results/levers.md). No
+estimate uses a future frame.
 """
 
 from dataclasses import dataclass, replace
@@ -43,11 +48,9 @@ class LeftKneeBias:
 
 
 def causal_mean(x: np.ndarray, tau_s: float, rate_hz: float = MODEL_RATE_HZ) -> np.ndarray:
-    """(F,) -> (F,) exponential mean of x up to and including each frame, the start normalised
-    (the first frame's mean is the first value, not a fraction of it)."""
+    """(F,) -> (F,) exponential mean of x up to and including each frame, from 0 before the first."""
     alpha = 1.0 - np.exp(-1.0 / (tau_s * rate_hz))
-    smooth = ([alpha], [1.0, alpha - 1.0])  # y[i] = (1 - alpha) y[i-1] + alpha x[i]
-    return lfilter(*smooth, x) / lfilter(*smooth, np.ones_like(x, dtype=float))
+    return lfilter([alpha], [1.0, alpha - 1.0], x)  # y[i] = (1 - alpha) y[i-1] + alpha x[i], y[-1] = 0
 
 
 def left_knee_flexion_deg(track: TokenTrack, preset: str) -> np.ndarray:

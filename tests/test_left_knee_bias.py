@@ -12,15 +12,16 @@ from aepm.model import AEPM, AEPMConfig
 from aepm.windows import TokenTrack, knee_index, n_tokens
 
 
-def test_the_slow_mean_is_a_normalised_causal_exponential_mean():
+def test_the_slow_mean_is_a_causal_exponential_mean_from_no_bias():
     x = np.random.default_rng(0).normal(size=300)
     alpha = 1.0 - np.exp(-1.0 / (2.0 * 50.0))
-    expected, acc, weight = [], 0.0, 0.0
+    expected, acc = [], 0.0
     for value in x:
-        acc, weight = (1 - alpha) * acc + alpha * value, (1 - alpha) * weight + alpha
-        expected.append(acc / weight)
+        acc = (1 - alpha) * acc + alpha * value
+        expected.append(acc)
     np.testing.assert_allclose(causal_mean(x, 2.0), expected, rtol=1e-10)
-    assert causal_mean(x, 2.0)[0] == pytest.approx(x[0])
+    # a constant bias is learnt as 1 - e^(-t/tau): 63 % of it after tau (2 s, 100 frames)
+    assert causal_mean(np.full(101, 7.0), 2.0)[100] == pytest.approx(7.0 * (1 - np.exp(-101 / 100)))
     changed = x.copy()
     changed[200:] += 50.0  # a later frame changes nothing before it
     np.testing.assert_array_equal(causal_mean(changed, 2.0)[:200], causal_mean(x, 2.0)[:200])
@@ -50,7 +51,10 @@ def test_a_constant_offset_of_both_knees_is_taken_off_by_symmetry():
     track, first = _track_with_knees(left.copy(), left), model.config.n_frames - 1
     estimate = left[first:] + 7.0  # an estimate 7 deg too flexed where the knees flex alike
     corrected = corrected_right_deg(model, track, "full", estimate, LeftKneeBias("symmetry", 1.0))
-    np.testing.assert_allclose(corrected, left[first:], atol=1e-9)
+    # the bias is learnt from none: after 5 tau (5 s, 250 frames) all but e^-5 of it is off
+    settled = np.arange(len(estimate)) >= 250
+    np.testing.assert_allclose(corrected[settled], left[first:][settled], atol=7.0 * np.exp(-5))
+    assert np.all(np.diff(corrected - left[first:]) <= 1e-12)  # and it only ever shrinks
 
 
 def test_on_a_symmetric_body_the_mirrored_pass_sees_the_right_estimates_error():
