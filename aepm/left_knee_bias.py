@@ -27,7 +27,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from aepm.ensemble import AEPMEnsemble
-from aepm.evaluate import estimate_track
+from aepm.evaluate import TrackEstimate, estimate_track
 from aepm.mirror import mirror_permutation, mirror_windows
 from aepm.model import AEPM
 from aepm.windows import MODEL_RATE_HZ, TokenTrack, flexion_from_knee_token, knee_index
@@ -53,10 +53,13 @@ def causal_mean(x: np.ndarray, tau_s: float, rate_hz: float = MODEL_RATE_HZ) -> 
     return lfilter([alpha], [1.0, alpha - 1.0], x)  # y[i] = (1 - alpha) y[i-1] + alpha x[i], y[-1] = 0
 
 
+def left_knee_token_index(preset: str) -> int:
+    return int(mirror_permutation(preset)[knee_index(preset)])
+
+
 def left_knee_flexion_deg(track: TokenTrack, preset: str) -> np.ndarray:
     """(F,) the measured left knee's flexion, from its token."""
-    left = int(mirror_permutation(preset)[knee_index(preset)])
-    return flexion_from_knee_token(track.tokens[:, left], preset)
+    return flexion_from_knee_token(track.tokens[:, left_knee_token_index(preset)], preset)
 
 
 def mirrored(track: TokenTrack, preset: str) -> TokenTrack:
@@ -77,3 +80,31 @@ def corrected_right_deg(
     else:
         reference_error = right_mean_deg - left_measured
     return right_mean_deg - causal_mean(reference_error, bias.tau_s)
+
+
+def with_left_knee_bias(
+    model: AEPM | AEPMEnsemble, track: TokenTrack, preset: str, estimate: TrackEstimate, bias: LeftKneeBias
+) -> TrackEstimate:
+    """``estimate`` (of ``track`` by ``model``) with its mean and every sample moved by the
+    correction: the spread, and so the variance, is the model's own."""
+    shift = corrected_right_deg(model, track, preset, estimate.mean_deg, bias) - estimate.mean_deg
+    return replace(estimate, mean_deg=estimate.mean_deg + shift, samples_deg=estimate.samples_deg + shift)
+
+
+class StreamingSymmetry:
+    """The ``symmetry`` correction frame by frame, as the service applies it: over an unbroken run
+    of frames it equals :func:`corrected_right_deg`. The slow mean advances with AEPM's frames:
+    where the model gives no estimate (a silent sensor), it waits rather than decays, since the
+    bias it holds is the wearer's, not the moment's."""
+
+    def __init__(self, preset: str, tau_s: float, rate_hz: float = MODEL_RATE_HZ) -> None:
+        self.preset = preset
+        self.left = left_knee_token_index(preset)
+        self.alpha = 1.0 - np.exp(-1.0 / (tau_s * rate_hz))
+        self.bias_deg = 0.0  # the slow mean of (right estimate - measured left knee), from none
+
+    def update(self, right_mean_deg: float, frame_tokens: np.ndarray) -> float:
+        """The corrected right-knee mean for one frame, from its (T, C) tokens (the window's last)."""
+        left_deg = float(flexion_from_knee_token(frame_tokens[self.left][None], self.preset)[0])
+        self.bias_deg += self.alpha * (right_mean_deg - left_deg - self.bias_deg)
+        return right_mean_deg - self.bias_deg

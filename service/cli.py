@@ -14,6 +14,7 @@ import numpy as np
 
 from aepm.attention import knee_attention, write_attention
 from aepm.evaluate import estimate_track, score
+from aepm.left_knee_bias import with_left_knee_bias
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
 from aepm.train import DEFAULT_DATASETS, TrainSettings, parse_datasets, train
 from aepm.weights import default_weights, load_model, sha256
@@ -37,7 +38,7 @@ from service.cockpit import add_cockpit_commands
 from service.commands import add_commands
 from service.demo import run_demo
 from service.fusion_commands import add_datasets_flag, add_fusion_commands, add_hold_out_flag
-from service.model_commands import add_model_commands
+from service.model_commands import add_left_knee_bias_flags, add_model_commands, left_knee_bias_of
 from service.recording.commands import add_evaluate_flags, evaluate_recording, inspect_recording, is_recording
 from service.rig_command import add_rig_commands
 from service.suit_commands import add_suit_flags, evaluate_suit, inspect_suit
@@ -155,10 +156,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     calibrations = calibrations or SourceCalibrations()
     thigh = load_thigh(thigh_path) if args.estimator != "aepm" or calibration_path else None
     results, figures, nis = {}, args.figures or args.report.with_suffix(""), []
+    if (bias := left_knee_bias_of(args)) is not None and args.sensors == "paper":
+        raise ValueError("--left-knee-bias needs a sensor preset (full, sparse8 or legs4), not paper")
     figures.mkdir(parents=True, exist_ok=True)
     for path in _expand(args.data, args.format):
         track = _track(path, args)
         aepm = estimate_track(model, track, args.sensors)
+        if bias is not None:
+            aepm = with_left_knee_bias(model, track, args.sensors, aepm, bias)
         thigh_raw = thigh_series(thigh, track, model.config.n_frames) if thigh else None
         estimate, fused = estimator_track(args.estimator, aepm, thigh_raw, FusionSettings(), calibrations)
         scores = score(estimate).as_dict()
@@ -182,6 +187,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if thigh:
         report["thigh_weights"] = {"path": str(thigh_path), "sha256": sha256(thigh_path)}
     report["variance"] = {"calibration": None if calibration_path is None else str(calibration_path)}
+    report["left_knee_bias"] = None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s}
     if nis:
         report["mean_nis"] = float(np.mean(nis))
     write_report(report, args.report)
@@ -301,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--report", type=Path, required=True, help="OUT.json (a .md table goes beside it)")
     evaluate.add_argument("--figures", type=Path, help="folder for the per-file PNGs (default: beside the report)")
     add_evaluate_flags(evaluate)
+    add_left_knee_bias_flags(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
     attention = commands.add_parser("attention", help="where the masked knee looks: spatial attention per layer")

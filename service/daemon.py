@@ -37,12 +37,14 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import asdict
 
 import numpy as np
 import torch
 import zenoh
 
 from aepm.ensemble import AEPMEnsemble
+from aepm.left_knee_bias import LeftKneeBias
 from aepm.model import AEPM
 from aepm.serving import serving_estimator
 from aepm.windows import MODEL_RATE_HZ
@@ -109,6 +111,8 @@ class Daemon:
         calibrations: SourceCalibrations | None = None,
     ) -> None:
         self.settings, self.model, self.thigh, self.calibrations = settings, model, thigh, calibrations
+        self.left_knee_bias = (LeftKneeBias(settings.left_knee_bias, settings.left_knee_bias_tau_s)
+                               if settings.left_knee_bias else None)  # fmt: skip
         # The models run in ONNX Runtime, one thread each; torch only exports them, here: one
         # thread, so that no OpenMP team is left spinning against the filters and Zenoh's threads.
         torch.set_num_threads(1)
@@ -286,6 +290,7 @@ class Daemon:
             "calibration_protocol": self.settings.protocol_of(name),
             "counters": dict(counters), "queued": len(self._inbox), "model": self.model.config.as_dict(),
             "thigh": self.thigh is not None, "variance_calibrated": self.calibrations is not None,
+            "left_knee_bias": None if self.left_knee_bias is None else asdict(self.left_knee_bias),
             "frames_skipped": skipped, "worker_priority": self.worker_priority, "sensor_inputs": inputs,
             "daemon": {"zid": self.zid, "other_daemons": others,
                        "counters": dict(daemon_counts),
@@ -484,6 +489,7 @@ class Daemon:
             config.protocol_of(device.name),
             config.use_mag,
             output_rate_hz=output_rate_hz,
+            left_knee_bias=self.left_knee_bias,
         )
         kept = self.store.load(device.name) if self.store and device.may_resume else None
         if kept is not None:

@@ -14,10 +14,19 @@ from aepm.weights import load_model, sha256
 from imu_pose.datasets import require_data_root
 
 
+def add_left_knee_bias_flags(parser: argparse.ArgumentParser, modes: tuple[str, ...] = MODES) -> None:
+    parser.add_argument("--left-knee-bias", choices=modes, help="correct the estimate by the left knee (a lever)")
+    parser.add_argument("--bias-tau-s", type=float, default=10.0, help="its slow mean's time constant (s)")
+
+
+def left_knee_bias_of(args: argparse.Namespace) -> LeftKneeBias | None:
+    return LeftKneeBias(args.left_knee_bias, args.bias_tau_s) if args.left_knee_bias else None
+
+
 def _fold_score(args: argparse.Namespace) -> int:
     datasets = parse_datasets(args.datasets) if args.datasets else DEFAULT_DATASETS
     models = [load_model(path) for path in args.weights]
-    bias = LeftKneeBias(args.left_knee_bias, args.bias_tau_s) if args.left_knee_bias else None
+    bias = left_knee_bias_of(args)
     errors = fold_errors_deg(models, args.sensors, require_data_root(args.data), args.fold, datasets, bias)
     summary = summarise(errors)
     write_report(summary, args.report, fold=args.fold, sensors=args.sensors,
@@ -43,8 +52,7 @@ def add_model_commands(commands: argparse._SubParsersAction) -> None:
     score.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
     score.add_argument("--datasets", help="as for train (default: all but hdm05)")
     score.add_argument("--report", type=Path, required=True, help="OUT.json")
-    score.add_argument("--left-knee-bias", choices=MODES, help="correct the estimate by the left knee (a lever)")
-    score.add_argument("--bias-tau-s", type=float, default=10.0, help="its slow mean's time constant (s)")
+    add_left_knee_bias_flags(score)
     score.set_defaults(run=_fold_score)
     ensemble = commands.add_parser("ensemble", help="one weights file of models of one shape, their samples pooled")
     ensemble.add_argument("members", type=Path, nargs="+", help="best.pt files of one recipe's seeds")

@@ -34,6 +34,7 @@ import numpy as np
 
 from aepm.ensemble import AEPMEnsemble
 from aepm.evaluate import MIN_STD_DEG
+from aepm.left_knee_bias import LeftKneeBias, StreamingSymmetry
 from aepm.model import AEPM
 from aepm.serving import AnyPrefix, KneeEstimator, serving_estimator
 from aepm.windows import MODEL_RATE_HZ, flexion_from_knee_token
@@ -62,6 +63,9 @@ class PipelineSettings:
     # Estimates at the model rate, or at a multiple of it (the IMU rate): between model frames the
     # fusion's prediction, which the next frame's update starts from all the same.
     output_rate_hz: float = MODEL_RATE_HZ
+    # AEPM's mean corrected by the wearer's measured left knee (aepm/left_knee_bias.py; a lever of
+    # the accuracy issue, off unless asked for): only ``symmetry`` streams.
+    left_knee_bias: LeftKneeBias | None = None
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,10 @@ class DevicePipeline:
             use_mag=settings.use_mag, calibration=calibration, protocol=settings.calibration_protocol,
         )  # fmt: skip
         self.estimator = estimator or serving_estimator(model)
+        bias = settings.left_knee_bias
+        if bias is not None and bias.mode != "symmetry":
+            raise ValueError(f"the left-knee bias {bias.mode!r} is scored offline only: the service streams symmetry")
+        self.symmetry = StreamingSymmetry(settings.preset, bias.tau_s) if bias is not None else None
         self.thigh = thigh
         sources = ("aepm", "thigh") if thigh else ("aepm",)
         self.fusion = CalibratedFusion(FusionSettings(sources=sources), calibrations)
@@ -244,7 +252,10 @@ class DevicePipeline:
         if samples is not None:
             # (N + 1, C): the samples and their mean token, whose flexion is the estimate's mean
             flexion = flexion_from_knee_token(np.vstack([samples, samples.mean(axis=0)]), self.settings.preset)
-            aepm = RawEstimate(float(flexion[-1]), max(float(flexion[:-1].std()), MIN_STD_DEG) ** 2)
+            mean_deg = float(flexion[-1])
+            if self.symmetry is not None:
+                mean_deg = self.symmetry.update(mean_deg, frame.window[-1])  # type: ignore[index]
+            aepm = RawEstimate(mean_deg, max(float(flexion[:-1].std()), MIN_STD_DEG) ** 2)
         if aepm is None and thigh is None and not self.publishing:
             return None
         self.publishing = True

@@ -24,9 +24,12 @@ from service.messages import ImuBatch, KneeEstimate
 from service.pipeline import DevicePipeline
 
 
-def walk_suit(path: Path, n_frames: int | None = None, seed: int = 0) -> tuple[Recording, SyntheticSuit]:
+def walk_suit(
+    path: Path, n_frames: int | None = None, seed: int = 0, protocol: str = "tpose-moves"
+) -> tuple[Recording, SyntheticSuit]:
     """A known recording (its first ``n_frames`` mocap frames) and its synthetic ``full`` suit,
-    ``mems`` noise: what the fault scenarios, their tests and the benches replay."""
+    ``mems`` noise, beginning with the calibration ``protocol``: what the fault scenarios, their
+    tests and the benches replay."""
     file = describe(path)
     if file is None:
         raise ValueError(f"{path}: not a recording of the shared data")
@@ -36,7 +39,8 @@ def walk_suit(path: Path, n_frames: int | None = None, seed: int = 0) -> tuple[R
         motion = replace(motion, local_quats=motion.local_quats[:n_frames],
                          translations_m=motion.translations_m[:n_frames], raw_expmap=None)  # fmt: skip
         recording = replace(recording, motion=motion)
-    return recording, synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=seed)
+    suit = synthesize(recording, PRESETS["full"].segments, noise=NOISE_PROFILES["mems"], seed=seed, protocol=protocol)
+    return recording, suit
 
 
 @dataclass(frozen=True)

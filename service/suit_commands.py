@@ -15,6 +15,7 @@ from imu_pose.presets import PRESETS
 from imu_pose.readers.suit_recording import read_suit
 from imu_pose.readers.truth_csv import read_truth_csv
 from imu_pose.suit_inspection import summarise_suit
+from service.model_commands import left_knee_bias_of
 from service.suit_evaluation import run_suit, scored
 from service.suit_replay import suit_messages
 
@@ -49,8 +50,9 @@ def evaluate_suit(args: argparse.Namespace) -> int:
     weights = args.weights or default_weights(args.sensors)
     thigh_path = args.thigh_weights or default_thigh_weights()
     calibration_path, calibrations = calibrations_for(weights, thigh_path, args.calibration)
+    bias = left_knee_bias_of(args)
     run = run_suit(recording, args.sensors, load_model(weights), ThighEstimator(load_thigh(thigh_path)),
-                   calibrations if args.variance == "calibrated" else None)  # fmt: skip
+                   calibrations if args.variance == "calibrated" else None, left_knee_bias=bias)  # fmt: skip
     scores, frames = scored(run, args.estimator, truth)
     report = build_report({str(args.suit): ("suit", scores)}, estimator=args.estimator, sensors=args.sensors,
                           input="suit", weights={"path": str(weights), "sha256": sha256(weights)})  # fmt: skip
@@ -58,6 +60,7 @@ def evaluate_suit(args: argparse.Namespace) -> int:
     report["thigh_weights"] = {"path": str(thigh_path), "sha256": sha256(thigh_path)}
     report["variance"] = {"calibration": None if calibration_path is None else str(calibration_path)}
     report["frames"] = frames
+    report["left_knee_bias"] = None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s}
     report["calibration"] = {
         "protocol": recording.suit.calibration, "refused": run.refusals,
         "facing_deg": None if front is None or front.calibration is None else

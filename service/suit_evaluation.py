@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aepm.evaluate import TrackEstimate, score
+from aepm.left_knee_bias import LeftKneeBias
 from aepm.model import AEPM
 from aepm.serving import WindowEstimator
 from aepm.windows import MODEL_RATE_HZ
@@ -41,16 +42,17 @@ class SuitRun:
 
 
 def run_suit(recording: SuitRecording, preset: str, model: AEPM, thigh: ThighEstimator | None,
-             calibrations: SourceCalibrations | None, samples_per_message: int = 1) -> SuitRun:  # fmt: skip
+             calibrations: SourceCalibrations | None, samples_per_message: int = 1,
+             left_knee_bias: LeftKneeBias | None = None) -> SuitRun:  # fmt: skip
     """Every estimate the daemon would publish for the recording replayed (calibrating heartbeats aside)."""
     messages = [m for m in suit_messages("offline", recording, samples_per_message) if "/imu/" in m.key]
     return run_messages(messages, recording.rate_hz, recording.suit.calibration, recording.has_mag, preset, model,
-                        thigh, calibrations)  # fmt: skip
+                        thigh, calibrations, left_knee_bias)  # fmt: skip
 
 
 def run_messages(messages: list[ReplayMessage], rate_hz: float, protocol: str, use_mag: bool, preset: str,
-                 model: AEPM, thigh: ThighEstimator | None,
-                 calibrations: SourceCalibrations | None) -> SuitRun:  # fmt: skip
+                 model: AEPM, thigh: ThighEstimator | None, calibrations: SourceCalibrations | None,
+                 left_knee_bias: LeftKneeBias | None = None) -> SuitRun:  # fmt: skip
     run = SuitRun()
     estimator = WindowEstimator(model)  # built once (a second): a refused calibration's next pipeline reuses it
     for message in messages:
@@ -58,7 +60,7 @@ def run_messages(messages: list[ReplayMessage], rate_hz: float, protocol: str, u
         segment = message.key.rsplit("/", 1)[1]
         if run.pipeline is None:  # the protocol's clock: the first sample on the sample grid
             start_s = round(batch.t[0] * rate_hz) / rate_hz
-            settings = PipelineSettings(preset, rate_hz, start_s, protocol, use_mag)
+            settings = PipelineSettings(preset, rate_hz, start_s, protocol, use_mag, left_knee_bias=left_knee_bias)
             run.pipeline = DevicePipeline(settings, model, thigh, estimator, calibrations)
         try:
             run.estimates += run.pipeline.push(segment, batch)

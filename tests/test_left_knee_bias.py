@@ -6,7 +6,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from aepm.evaluate import estimate_track
-from aepm.left_knee_bias import LeftKneeBias, causal_mean, corrected_right_deg, left_knee_flexion_deg, mirrored
+from aepm.left_knee_bias import (
+    LeftKneeBias,
+    StreamingSymmetry,
+    causal_mean,
+    corrected_right_deg,
+    left_knee_flexion_deg,
+    mirrored,
+)
 from aepm.mirror import mirror_permutation, mirror_windows
 from aepm.model import AEPM, AEPMConfig
 from aepm.windows import TokenTrack, knee_index, n_tokens
@@ -55,6 +62,19 @@ def test_a_constant_offset_of_both_knees_is_taken_off_by_symmetry():
     settled = np.arange(len(estimate)) >= 250
     np.testing.assert_allclose(corrected[settled], left[first:][settled], atol=7.0 * np.exp(-5))
     assert np.all(np.diff(corrected - left[first:]) <= 1e-12)  # and it only ever shrinks
+
+
+def test_the_streaming_symmetry_is_the_offline_one_frame_by_frame():
+    model = AEPM(AEPMConfig(n_tokens=n_tokens("full"), knee_index=knee_index("full"), n_heads=2)).eval()
+    right = 30.0 + 25.0 * np.sin(np.linspace(0, 20, 300))
+    left = 35.0 + 25.0 * np.sin(np.linspace(0, 20, 300) + np.pi)  # half a cycle apart, 5 deg more flexed
+    track, first = _track_with_knees(right, left), model.config.n_frames - 1
+    estimate = right[first:] * 0.8 + 9.0  # a compressed range, as on new people
+    offline = corrected_right_deg(model, track, "full", estimate, LeftKneeBias("symmetry", 3.0))
+    stream = StreamingSymmetry("full", 3.0)
+    live = [stream.update(float(e), track.tokens[first + k]) for k, e in enumerate(estimate)]
+    np.testing.assert_allclose(live, offline, atol=1e-4)
+    assert np.abs(offline - estimate).max() > 3.0
 
 
 def test_on_a_symmetric_body_the_mirrored_pass_sees_the_right_estimates_error():

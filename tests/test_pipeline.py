@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from aepm.evaluate import estimate_track
+from aepm.left_knee_bias import LeftKneeBias, with_left_knee_bias
 from aepm.model import AEPM
 from aepm.train import TrainSettings
 from aepm.windows import MODEL_RATE_HZ, track_from_imu
@@ -45,19 +46,27 @@ def _batches(suit, size: int) -> list[tuple[str, ImuBatch]]:
     return sorted(messages, key=lambda m: m[1].t[-1])
 
 
-@pytest.mark.parametrize("temporal_span", [0, 7])
-def test_live_estimates_equal_offline_evaluation(data_root, temporal_span):
-    """With a span model, offline evaluation runs along the track and the stream frame by frame."""
+@pytest.mark.parametrize(("temporal_span", "bias"), [(0, None), (7, None), (7, LeftKneeBias("symmetry", 0.1))])
+def test_live_estimates_equal_offline_evaluation(data_root, temporal_span, bias):
+    """With a span model, offline evaluation runs along the track and the stream frame by frame;
+    with the left knee's symmetry, the stream's slow mean is the offline one's. (The stream's
+    starts 1 s before the track's, at the protocol's end: with tau 0.1 s that is forgotten to
+    e^-20 of the bias 100 frames on.)"""
     file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
     model = _model("legs4", temporal_span)
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=1)
     track = track_from_imu(file, "legs4", NOISE_PROFILES["mems"], seed=1)
     offline = estimate_track(model, track, "legs4")
+    if bias is not None:
+        uncorrected = offline.mean_deg
+        offline = with_left_knee_bias(model, track, "legs4", offline, bias)
+        assert np.abs(offline.mean_deg - uncorrected).max() > 1.0  # the correction is no nought
     thigh, calibrations = load_thigh(default_thigh_weights()), load_calibrations(default_calibrations("full"))
     thigh_raw = thigh_series(thigh, track, 25)
     fused = fuse_series(aepm_series(offline), thigh_raw, FusionSettings(), calibrations).fused
-    pipeline = DevicePipeline(PipelineSettings(preset="legs4"), model, ThighEstimator(thigh), calibrations=calibrations)
+    settings = PipelineSettings(preset="legs4", left_knee_bias=bias)
+    pipeline = DevicePipeline(settings, model, ThighEstimator(thigh), calibrations=calibrations)
     estimates = [e for segment, batch in _batches(suit, 7) for e in pipeline.push(segment, batch)]
     first_offline_s = suit.motion_start_s + 24 / MODEL_RATE_HZ
     live = {round(e.t * MODEL_RATE_HZ): e for e in estimates}
@@ -65,7 +74,8 @@ def test_live_estimates_equal_offline_evaluation(data_root, temporal_span):
     for k, mean_deg in enumerate(offline.mean_deg):
         index = round(first_offline_s * MODEL_RATE_HZ) + k
         if index in live:
-            assert live[index].aepm.mean_deg == pytest.approx(float(mean_deg), abs=1e-4)
+            if bias is None or k >= 100:
+                assert live[index].aepm.mean_deg == pytest.approx(float(mean_deg), abs=1e-4)
             assert live[index].thigh.mean_deg == pytest.approx(float(thigh_raw.mean_deg[k]), abs=1e-4)
             if k >= 150:  # the live filter starts before the motion does; 3 s on, that is forgotten
                 assert live[index].angle_deg == pytest.approx(float(fused.mean_deg[k]), abs=1e-4)

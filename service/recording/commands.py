@@ -11,6 +11,7 @@ from pathlib import Path
 
 import zenoh
 
+from aepm.left_knee_bias import LeftKneeBias
 from aepm.weights import default_weights, load_model, sha256
 from fusion.thigh_training import load_thigh
 from fusion.weights import calibrations_for, default_thigh_weights
@@ -122,7 +123,10 @@ def evaluate_recording(args: argparse.Namespace) -> int:
     calibrations = None
     if status.get("variance_calibrated", True) and args.variance == "calibrated":
         _, calibrations = calibrations_for(weights, thigh_path, args.calibration)
-    estimates = rerun(session, sensors, load_model(weights), thigh, calibrations, args.imu_rate)
+    bias = status.get("left_knee_bias")
+    estimates = rerun(session, sensors, load_model(weights), thigh, calibrations, args.imu_rate,
+                      status.get("calibration_protocol", "tpose-moves"),
+                      None if bias is None else LeftKneeBias(bias["mode"], bias["tau_s"]))  # fmt: skip
     report = {
         "recording": str(args.recording), "sensors": sensors, "estimates": len(estimates),
         "weights": {"path": str(weights), "sha256": sha256(weights)},
