@@ -3,8 +3,10 @@
 For each shape (the shipped `full-stream`: span 7 over a 25-frame window; a gait cycle of context:
 span 15 over 57 frames; a point model; an ensemble of three shipped-shape seeds) a model with
 random weights (the cost does not depend on them) streams frames for 1 and 8 devices through
-``aepm.serving``; prints the median and 99th percentile per call. Run it with nothing else on the
-machine for absolute figures; the shapes are measured in one run, so their ratios hold either way.
+``aepm.serving``; prints the median and 99th percentile per call. The left knee's symmetry
+correction (aepm/left_knee_bias.py) adds one update per frame and device after the model's pass.
+Run it with nothing else on the machine for absolute figures; the shapes are measured in one run,
+so their ratios hold either way.
 
     python bench/lever_cost.py [--frames 2000]
 """
@@ -16,6 +18,7 @@ import numpy as np
 import torch
 
 from aepm.ensemble import AEPMEnsemble
+from aepm.left_knee_bias import StreamingSymmetry
 from aepm.model import AEPM, AEPMConfig
 from aepm.serving import serving_estimator
 from imu_pose.presets import PRESETS
@@ -53,6 +56,20 @@ def stream_cost_ms(options: dict, members: int, devices: int, frames: int) -> tu
     return float(np.median(kept)), float(np.percentile(kept, 99))
 
 
+def symmetry_cost_ms(devices: int, frames: int) -> tuple[float, float]:
+    """The symmetry correction's updates of one frame of ``devices`` devices."""
+    corrections = [StreamingSymmetry("full", 10.0) for _ in range(devices)]
+    tokens = np.random.default_rng(0).normal(0, 0.3, (frames, FULL.n_tokens, 3)).astype(np.float32)
+    times = []
+    for frame in tokens:
+        start = time.perf_counter()
+        for correction in corrections:
+            correction.update(20.0, frame)
+        times.append(time.perf_counter() - start)
+    kept = np.array(times[frames // 5 :]) * 1e3
+    return float(np.median(kept)), float(np.percentile(kept, 99))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=2000)
@@ -63,6 +80,9 @@ def main() -> None:
         one = stream_cost_ms(options, members, 1, args.frames)
         eight = stream_cost_ms(options, members, 8, args.frames)
         print(f"| {name} | {one[0]:.3f} / {one[1]:.3f} | {eight[0]:.3f} / {eight[1]:.3f} |")
+    one, eight = symmetry_cost_ms(1, args.frames), symmetry_cost_ms(8, args.frames)
+    row = f"{one[0]:.3f} / {one[1]:.3f} | {eight[0]:.3f} / {eight[1]:.3f}"
+    print(f"| + left-knee symmetry (the correction alone) | {row} |")
 
 
 if __name__ == "__main__":
