@@ -3,11 +3,14 @@ seed with a short fixed schedule, score it on the fold's people, and print the l
 
     python scripts/fold_levers.py run [--recipes A,B] [--folds 0] [--seeds 0,1,2]   # resumes
     python scripts/fold_levers.py run --recipes more-people --serving symmetry-10   # a serving lever
+    python scripts/fold_levers.py ensemble --recipes point --seeds 0,1,2 [--serving symmetry-10]
     python scripts/fold_levers.py table [--folds 0]                                 # markdown
 
 A run's folder is ``training/levers/<recipe>-f<fold>-s<seed>/``: the trainer's checkpoint (until the
 run is finished), metrics, summary, and ``fold-score.json``; a serving lever (the same model,
-served otherwise) adds ``fold-score-<lever>.json``. Nothing here reads a test person.
+served otherwise) adds ``fold-score-<lever>.json``. An ensemble of a recipe's seeds (their mean
+estimates averaged, as ``kneestream ensemble`` serves them) is scored into
+``training/levers/ensembles/<recipe>-f<fold>-s<seeds>/``. Nothing here reads a test person.
 """
 
 import argparse
@@ -77,6 +80,21 @@ def run(recipes: list[str], folds: list[int], seeds: list[int], serving: list[st
                 (ROOT / folder / "checkpoint.pt").unlink(missing_ok=True)  # finished: summary, metrics, best.pt stay
 
 
+def ensemble(recipes: list[str], folds: list[int], seeds: list[int], serving: list[str]) -> None:
+    kneestream = [sys.executable, "-m", "service.cli"]
+    for fold in folds:
+        for recipe in recipes:
+            members = [run_dir(recipe, fold, seed) / "best.pt" for seed in seeds]
+            if missing := [str(m) for m in members if not (ROOT / m).exists()]:
+                raise SystemExit(f"fold_levers: no trained member {', '.join(missing)}")
+            folder = LEVERS / "ensembles" / f"{recipe}-f{fold}-s{''.join(map(str, seeds))}"
+            score = ["fold-score", "--weights", *map(str, members), "--fold", str(fold)]
+            for lever, extra in [("", []), *((f"-{name}", SERVING[name][1]) for name in serving)]:
+                report = folder / f"fold-score{lever}.json"
+                if not (ROOT / report).exists():
+                    subprocess.run([*kneestream, *score, *extra, "--report", str(report)], check=True, cwd=ROOT)
+
+
 def _figures(report: Path) -> dict[str, float]:
     datasets = json.loads(report.read_text())["datasets"]
     figures = {f"{d} mean": e["mean_over_categories_deg"] for d, e in datasets.items()}
@@ -94,6 +112,10 @@ def table(folds: list[int]) -> str:
                 reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json"))
                 if reports:
                     rows[f"{recipe}{lever}: {what}{', ' + served if served else ''}"] = [_figures(r) for r in reports]
+                for report in sorted((ROOT / LEVERS / "ensembles").glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json")):
+                    seeds = report.parent.name.rsplit("-s", 1)[1]
+                    name = f"{recipe}{lever}, ensemble of seeds {', '.join(seeds)}"
+                    rows[f"{name}: {what}{', ' + served if served else ''}"] = [_figures(report)]
         if not rows:
             continue
         columns = sorted({c for runs in rows.values() for figures in runs for c in figures})
@@ -112,18 +134,19 @@ def table(folds: list[int]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("action", choices=("run", "table"))
+    parser.add_argument("action", choices=("run", "ensemble", "table"))
     parser.add_argument("--recipes", default=",".join(RECIPES))
     parser.add_argument("--folds", default="0")
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--serving", default="", help=f"serving levers to score too: {', '.join(SERVING)}")
     args = parser.parse_args()
     folds = [int(f) for f in args.folds.split(",")]
-    if args.action == "run":
+    if args.action in ("run", "ensemble"):
         serving = [name for name in args.serving.split(",") if name]
         if unknown := set(serving) - set(SERVING) or set(args.recipes.split(",")) - set(RECIPES):
             parser.error(f"no such lever: {', '.join(sorted(unknown))}")
-        run(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")], serving)
+        act = run if args.action == "run" else ensemble
+        act(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")], serving)
     else:
         print(table(folds))
 
