@@ -51,6 +51,9 @@ SERVING: dict[str, tuple[str, list[str]]] = {
 }
 
 
+FOLD_FIGURE_DATASETS = ("h36m", "cmu_bvh", "cmu_amc")
+
+
 def run_dir(recipe: str, fold: int, seed: int) -> Path:
     return LEVERS / f"{recipe}-f{fold}-s{seed}"
 
@@ -100,6 +103,9 @@ def _figures(report: Path) -> dict[str, float]:
     figures = {f"{d} mean": e["mean_over_categories_deg"] for d, e in datasets.items()}
     figures.update({f"{d} walking": e["walking_deg"] for d, e in datasets.items() if "walking_deg" in e})
     figures.update({f"{d} running": e["running_deg"] for d, e in datasets.items() if "running_deg" in e})
+    # the shipping rule's figure (docs/results/levers.md): the mean of the three datasets' means
+    if all(f"{d} mean" in figures for d in FOLD_FIGURE_DATASETS):
+        figures["fold figure"] = statistics.mean(figures[f"{d} mean"] for d in FOLD_FIGURE_DATASETS)
     return figures
 
 
@@ -118,7 +124,8 @@ def table(folds: list[int]) -> str:
                     rows[f"{name}: {what}{', ' + served if served else ''}"] = [_figures(report)]
         if not rows:
             continue
-        columns = sorted({c for runs in rows.values() for figures in runs for c in figures})
+        columns = sorted({c for runs in rows.values() for figures in runs for c in figures} - {"fold figure"})
+        columns.insert(0, "fold figure")
         lines += [f"Fold {fold} (flexion RMSE deg, mean ± sd over seeds, seeds in brackets):", "",
                   "| recipe | " + " | ".join(columns) + " |", "|---|" + "---:|" * len(columns)]  # fmt: skip
         for recipe, runs in rows.items():
