@@ -1,7 +1,7 @@
 """What the accuracy levers cost the serving path: one span-model frame per device, by model shape.
 
 For each shape (the shipped `full-stream`: span 7 over a 25-frame window; a gait cycle of context:
-span 15 over 57 frames; a point model; an ensemble of three shipped-shape seeds) a model with
+span 15 over 57 frames; a point model; ensembles of two and three shipped-shape seeds) a model with
 random weights (the cost does not depend on them) streams frames for 1 and 8 devices through
 ``aepm.serving``; prints the median and 99th percentile per call. The left knee's symmetry
 correction (aepm/left_knee_bias.py) adds one update per frame and device after the model's pass.
@@ -28,6 +28,7 @@ SHAPES: dict[str, tuple[dict, int]] = {
     "full-stream (span 7, 25 frames)": ({"temporal_span": 7}, 1),
     "gait cycle (span 15, 57 frames)": ({"temporal_span": 15, "n_frames": 57}, 1),
     "point model (span 7)": ({"temporal_span": 7, "point_estimate": True}, 1),
+    "ensemble of 2 (span 7)": ({"temporal_span": 7}, 2),
     "ensemble of 3 (span 7)": ({"temporal_span": 7}, 3),
 }
 
