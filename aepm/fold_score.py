@@ -28,17 +28,20 @@ def fold_errors_deg(
     fold: int,
     datasets: tuple[str, ...],
     left_knee_bias: LeftKneeBias | None = None,
+    first_frame: int = 0,
 ) -> dict[str, dict[str, list[float]]]:
     """Per dataset and category, the flexion RMSE (deg) of each of fold ``fold``'s recordings; with
     several models (an ensemble) their mean estimates are averaged; with ``left_knee_bias`` each
-    model's estimate is corrected by the wearer's left knee (aepm/left_knee_bias.py)."""
+    model's estimate is corrected by the wearer's left knee (aepm/left_knee_bias.py). Frames before
+    ``first_frame`` (and before the longest context's first) are not scored: models of different
+    context compare on the same frames (a short CMU walk loses a third of its frames to 57)."""
     errors: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for file in person_fold_files(data_root, fold, datasets):
         track = track_from_file(file, preset)
-        if any(len(track.tokens) < m.config.n_frames for m in models):
+        if any(len(track.tokens) < max(m.config.n_frames, first_frame + 1) for m in models):
             continue
         # Models of different context score different first frames: all from the longest's first.
-        first = max(m.config.n_frames for m in models)
+        first = max(first_frame + 1, *(m.config.n_frames for m in models))
         with torch.no_grad():
             estimates = [(m, estimate_track(m, track, preset), first - m.config.n_frames) for m in models]
         truth = estimates[0][1].truth_deg[estimates[0][2] :]

@@ -27,10 +27,12 @@ def _fold_score(args: argparse.Namespace) -> int:
     datasets = parse_datasets(args.datasets) if args.datasets else DEFAULT_DATASETS
     models = [load_model(path) for path in args.weights]
     bias = left_knee_bias_of(args)
-    errors = fold_errors_deg(models, args.sensors, require_data_root(args.data), args.fold, datasets, bias)
+    root = require_data_root(args.data)
+    errors = fold_errors_deg(models, args.sensors, root, args.fold, datasets, bias, args.first_frame)
     summary = summarise(errors)
     write_report(summary, args.report, fold=args.fold, sensors=args.sensors,
                  left_knee_bias=None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s},
+                 first_frame=args.first_frame,
                  weights=[{"file": p.name, "sha256": sha256(p)} for p in args.weights])  # fmt: skip
     for dataset, entry in summary.items():
         extra = "".join(f", {k[:-4]} {v:.2f}" for k, v in entry.items() if k in ("walking_deg", "running_deg"))
@@ -53,6 +55,8 @@ def add_model_commands(commands: argparse._SubParsersAction) -> None:
     score.add_argument("--datasets", help="as for train (default: all but hdm05)")
     score.add_argument("--report", type=Path, required=True, help="OUT.json")
     add_left_knee_bias_flags(score)
+    score.add_argument("--first-frame", type=int, default=0,
+                       help="score from this frame on (0-based; 56: as a 57-frame context model)")  # fmt: skip
     score.set_defaults(run=_fold_score)
     ensemble = commands.add_parser("ensemble", help="one weights file of models of one shape, their samples pooled")
     ensemble.add_argument("members", type=Path, nargs="+", help="best.pt files of one recipe's seeds")
