@@ -37,6 +37,8 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
     "more-people": ("+ cmu_amc and bandai2 (the default folders)", SPAN_7),
     "gait-cycle": ("+ more people, 57-frame context (1.1 s, span 15)", GAIT_CYCLE),
     "point": ("+ more people, μ trained for accuracy, σ² by likelihood", [*SPAN_7, "--point-estimate"]),
+    # The two levers ahead on fold 0 together (docs/results/levers.md).
+    "point-gait-cycle": ("+ more people, point estimate, 57-frame context", [*GAIT_CYCLE, "--point-estimate"]),
     # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
     # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
     # people show (the estimate's 5th percentile 17-23 deg where the truth's is 2-12).
