@@ -84,27 +84,27 @@ def run(recipes: list[str], folds: list[int], seeds: list[int], serving: list[st
                 if not _finished(ROOT / folder):
                     args = [*SCHEDULE, *RECIPES[recipe][1], "--leave-out-fold", str(fold), "--seed", str(seed)]
                     subprocess.run([*kneestream, "train", *args, "--run-dir", str(folder)], check=True, cwd=ROOT)
-                score = ["fold-score", "--weights", str(folder / "best.pt"), "--fold", str(fold)]
-                for lever, extra in [("", []), *((f"-{name}", SERVING[name][1]) for name in serving)]:
-                    report = folder / f"fold-score{lever}.json"
-                    if not (ROOT / report).exists():
-                        subprocess.run([*kneestream, *score, *extra, "--report", str(report)], check=True, cwd=ROOT)
+                _score(folder, [folder / "best.pt"], fold, serving)
                 (ROOT / folder / "checkpoint.pt").unlink(missing_ok=True)  # finished: summary, metrics, best.pt stay
 
 
+def _score(folder: Path, weights: list[Path], fold: int, serving: list[str]) -> None:
+    """``fold-score.json`` of the models (an ensemble if several) in ``folder``, and one per serving
+    lever; reports already there are kept."""
+    score = [sys.executable, "-m", "service.cli", "fold-score", "--weights", *map(str, weights), "--fold", str(fold)]
+    for lever, extra in [("", []), *((f"-{name}", SERVING[name][1]) for name in serving)]:
+        report = folder / f"fold-score{lever}.json"
+        if not (ROOT / report).exists():
+            subprocess.run([*score, *extra, "--report", str(report)], check=True, cwd=ROOT)
+
+
 def ensemble(recipes: list[str], folds: list[int], seeds: list[int], serving: list[str]) -> None:
-    kneestream = [sys.executable, "-m", "service.cli"]
     for fold in folds:
         for recipe in recipes:
             members = [run_dir(recipe, fold, seed) / "best.pt" for seed in seeds]
             if missing := [str(m) for m in members if not (ROOT / m).exists()]:
                 raise SystemExit(f"fold_levers: no trained member {', '.join(missing)}")
-            folder = LEVERS / "ensembles" / f"{recipe}-f{fold}-s{''.join(map(str, seeds))}"
-            score = ["fold-score", "--weights", *map(str, members), "--fold", str(fold)]
-            for lever, extra in [("", []), *((f"-{name}", SERVING[name][1]) for name in serving)]:
-                report = folder / f"fold-score{lever}.json"
-                if not (ROOT / report).exists():
-                    subprocess.run([*kneestream, *score, *extra, "--report", str(report)], check=True, cwd=ROOT)
+            _score(LEVERS / "ensembles" / f"{recipe}-f{fold}-s{''.join(map(str, seeds))}", members, fold, serving)
 
 
 def _figures(report: Path) -> dict[str, float]:
