@@ -33,11 +33,9 @@ def build_report(
 
 # The three ways a knee error is put beside the paper's figures: our flexion RMSE, the RMSE over
 # the three Euler angles, and the measure of the paper's published code (``Scores``).
-PAPER_COMPARISONS = (
-    ("mean_rmse_deg", "mean RMSE (flexion)"),
-    ("euler3_rmse_deg", "euler3 RMSE"),
-    ("euler3_frame_rms_deg", "euler3 frame RMS (the paper code's measure)"),
-)
+# Only like is set beside like: the paper's figures are in its code's measure (the euler3 frame
+# RMS); our flexion RMSE, what a controller feels, is about sqrt(3) larger and has no paper figure.
+PAPER_COMPARISONS = (("euler3_frame_rms_deg", "euler3 frame RMS (the paper code's measure)"),)
 
 
 def markdown_table(report: dict) -> str:
@@ -73,7 +71,8 @@ def markdown_table(report: dict) -> str:
         lines += [
             "",
             "The paper's published code scores the knee's three Euler angles, RMS per frame, averaged over "
-            'frames: we believe its figures compare with our euler3 frame RMS (README, "The AEPM model").',
+            "frames: we believe its figures compare with our euler3 frame RMS only (docs/aepm.md). The "
+            "flexion RMSE, the angle a controller receives, has no paper figure to set beside it.",
         ]
     return "\n".join(lines) + "\n"
 

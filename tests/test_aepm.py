@@ -337,14 +337,13 @@ def test_evaluate_and_attention_commands_write_their_outputs(tmp_path):
     table = report.with_suffix(".md").read_text()
     assert "| walking |" in table
     walking = content["categories"]["walking"]
-    metrics = (
-        ("mean RMSE (flexion)", walking["mean_rmse_deg"]),
-        ("euler3 RMSE", walking["euler3_rmse_deg"]),
-        ("euler3 frame RMS (the paper code's measure)", walking["euler3_frame_rms_deg"]),
+    # beside the paper's figure for walking, 3.45 deg, only in the paper code's measure
+    frame_rms = walking["euler3_frame_rms_deg"]
+    assert (
+        f"Our euler3 frame RMS (the paper code's measure) over the 1 categories the paper reports: "
+        f"ours {frame_rms:.2f}, paper 3.45" in table
     )
-    for metric, ours in metrics:
-        # beside the paper's figure for walking, 3.45 deg, in either metric: like with like as well
-        assert f"Our {metric} over the 1 categories the paper reports: ours {ours:.2f}, paper 3.45" in table
+    assert "Our mean RMSE (flexion) over" not in table
     assert len(list((tmp_path / "out" / "report").glob("*.png"))) == 2
     out = tmp_path / "attention"
     assert main(["attention", files[0], "--format", "h36m", "--weights", str(weights), "--out", str(out)]) == 0
