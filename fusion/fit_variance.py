@@ -19,10 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from aepm.evaluate import estimate_track
+from aepm.left_knee_bias import LeftKneeBias, with_left_knee_bias
 from aepm.model import AEPM
 from aepm.splits import split_files
 from aepm.train import ALL_DATASETS
-from aepm.windows import track_from_file, track_from_imu
+from aepm.windows import TokenTrack, track_from_file, track_from_imu
 from fusion.kalman import FusionSettings
 from fusion.offline import KneeSeries, aepm_series, fuse_series, thigh_series
 from fusion.thigh import ThighRegressor
@@ -50,23 +51,40 @@ def collect_held_out(
     noise: NoiseProfile,
     seed: int,
     split: str = "validation",
+    left_knee_bias: LeftKneeBias | None = None,
 ) -> list[HeldOutSeries]:
     """Both sources' raw series on every recording of ``split`` (validation, or calibration for a
-    model trained with the calibration subjects held out), through both inputs."""
+    model trained with the calibration subjects held out), through both inputs. With
+    ``left_knee_bias`` AEPM's series is the corrected one the service publishes with it, so that the
+    variance is fitted to the errors it will have."""
     if split == "test":
         raise ValueError("variances are never fitted on test data")
     collected = []
     for file in split_files(data_root, split, ALL_DATASETS):
         for input in ("angles", "imu"):
             track = track_from_imu(file, preset, noise, seed) if input == "imu" else track_from_file(file, preset)
-            if len(track.tokens) < model.config.n_frames:
-                continue
-            estimate = estimate_track(model, track, preset)
-            collected.append(HeldOutSeries(
-                str(file.path), input, split, estimate.truth_deg, aepm_series(estimate),
-                thigh_series(thigh, track, model.config.n_frames),
-            ))  # fmt: skip
+            if len(track.tokens) >= model.config.n_frames:
+                collected.append(held_out_series(model, thigh, track, preset, str(file.path), input, split,
+                                                 left_knee_bias))  # fmt: skip
     return collected
+
+
+def held_out_series(
+    model: AEPM,
+    thigh: ThighRegressor,
+    track: TokenTrack,
+    preset: str,
+    source: str,
+    input: str,
+    split: str,
+    left_knee_bias: LeftKneeBias | None = None,
+) -> HeldOutSeries:
+    """One recording's two sources, AEPM's corrected by ``left_knee_bias`` where it is given."""
+    estimate = estimate_track(model, track, preset)
+    if left_knee_bias is not None:
+        estimate = with_left_knee_bias(model, track, preset, estimate, left_knee_bias)
+    return HeldOutSeries(source, input, split, estimate.truth_deg, aepm_series(estimate),
+                         thigh_series(thigh, track, model.config.n_frames))  # fmt: skip
 
 
 def _pooled(series: list[HeldOutSeries], source: str) -> tuple[np.ndarray, np.ndarray]:

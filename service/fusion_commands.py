@@ -15,6 +15,7 @@ from fusion.variance import save_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
 from imu_pose.datasets import require_data_root
 from imu_pose.noise import NOISE_PROFILES
+from service.model_commands import add_left_knee_bias_flags, left_knee_bias_of
 
 _THIGH_DEFAULTS = ThighTrainSettings()
 
@@ -44,10 +45,11 @@ def _fit_variance(args: argparse.Namespace) -> int:
     models = {args.split: (load_model(aepm_path), load_thigh(thigh_path))}
     if args.fold_weights:
         models["fold"] = (load_model(args.fold_weights[0]), load_thigh(args.fold_weights[1]))
+    bias = left_knee_bias_of(args)
     held_out = [
         series
         for split, (model, thigh) in models.items()
-        for series in collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split)
+        for series in collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split, bias)
     ]
     calibrations, figures = fit_from_series(held_out)
     out = args.out or default_calibrations(args.sensors)
@@ -55,7 +57,10 @@ def _fit_variance(args: argparse.Namespace) -> int:
         "command": f"kneestream fit-variance --sensors {args.sensors} --split {args.split} --noise {args.noise} "
                    f"--seed {args.seed}" + (f" --weights {args.weights}" if args.weights else "")
                    + (f" --fold-weights {' '.join(map(str, args.fold_weights))}" if args.fold_weights else "")
+                   + (f" --left-knee-bias {bias.mode} --bias-tau-s {bias.tau_s:g}" if bias else "")
                    + (f" --out {out}" if args.out else ""),
+        # the correction the series were fitted with: the service must publish with the same one
+        "left_knee_bias": None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s},
         "split": args.split, "inputs": ["angles", "imu"],
         "aepm_weights": {"path": Path(aepm_path).name, "sha256": sha256(aepm_path)},
         "thigh_weights": {"path": Path(thigh_path).name, "sha256": sha256(thigh_path)},
@@ -122,5 +127,6 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
         "--fold-weights", type=Path, nargs=2, metavar=("AEPM", "THIGH"),
         help="fold models (trained with --hold-out-fold): their errors on the fold split join the fit",
     )  # fmt: skip
+    add_left_knee_bias_flags(fit, modes=("symmetry",))
     fit.add_argument("--out", type=Path, help="default: fusion/weights/variance-<sensors>.json")
     fit.set_defaults(run=_fit_variance)

@@ -95,3 +95,26 @@ def test_a_bias_setting_outside_its_range_is_refused():
         LeftKneeBias("median", 10.0)
     with pytest.raises(ValueError, match="must be > 0"):
         LeftKneeBias("mirror", 0.0)
+
+
+def test_the_variance_is_fitted_on_the_corrected_series_the_service_publishes():
+    from dataclasses import replace
+
+    from fusion.fit_variance import held_out_series
+    from fusion.thigh import ThighConfig, ThighRegressor
+
+    model = AEPM(AEPMConfig(n_tokens=n_tokens("full"), knee_index=knee_index("full"), n_heads=2)).eval()
+    right = 30.0 + 25.0 * np.sin(np.linspace(0, 20, 300))
+    track = _track_with_knees(right, right + 6.0)
+    thigh_quats = Rotation.from_euler("X", np.linspace(0, 40, len(right) + 1)[:, None], degrees=True).as_quat()
+    track = replace(track, thigh_quats=thigh_quats.astype(np.float32))
+    thigh = ThighRegressor(ThighConfig()).eval()
+    bias = LeftKneeBias("symmetry", 2.0)
+    raw = held_out_series(model, thigh, track, "full", "synthetic", "angles", "calibration")
+    corrected = held_out_series(model, thigh, track, "full", "synthetic", "angles", "calibration", bias)
+    expected = corrected_right_deg(model, track, "full", raw.aepm.mean_deg, bias)
+    np.testing.assert_allclose(corrected.aepm.mean_deg, expected, atol=1e-6)
+    assert np.abs(corrected.aepm.mean_deg - raw.aepm.mean_deg).max() > 3.0
+    # the spread is the model's own, and the thigh estimator is not corrected
+    np.testing.assert_allclose(corrected.aepm.var_deg2, raw.aepm.var_deg2, rtol=1e-6)
+    np.testing.assert_array_equal(corrected.thigh.mean_deg, raw.thigh.mean_deg)
