@@ -287,7 +287,7 @@ class Daemon:
             counters["held_off_clock"] = held
         status = {
             "v": 1, "device": name, "sensors": self.settings.sensors, "state": device_state,
-            "calibration_protocol": self.settings.protocol_of(name),
+            "calibration_protocol": self.settings.protocol_of(name), "use_mag": self.settings.use_mag,
             "counters": dict(counters), "queued": len(self._inbox), "model": self.model.config.as_dict(),
             "thigh": self.thigh is not None, "variance_calibrated": self.calibrations is not None,
             "left_knee_bias": None if self.left_knee_bias is None else asdict(self.left_knee_bias),

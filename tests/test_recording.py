@@ -85,22 +85,22 @@ def test_the_recorded_input_rerun_offline_gives_the_live_estimates(recorded):
     assert compared["max_abs_difference_deg"] < 1e-4
 
 
-def test_a_rerun_takes_the_recorded_daemons_protocol_and_left_knee_bias(data_root, tmp_path):
-    """A daemon on the stand-walk protocol with the left knee's symmetry: its status says so, and
-    ``evaluate --recording`` runs the recorded input as it did."""
+def test_a_rerun_takes_the_recorded_daemons_protocol_magnetometer_and_left_knee_bias(data_root, tmp_path):
+    """A daemon on the stand-walk protocol without magnetometers, with the left knee's symmetry:
+    its status says so, and ``evaluate --recording`` runs the recorded input as it did."""
     weights, thigh_weights = default_weights("full"), default_thigh_weights()
     _, calibrations = calibrations_for(weights, thigh_weights)
     recording, suit = walk_suit(data_root / "cmu_bvh/07_01.bvh.gz", protocol="stand-walk")
     bench = LoopbackDaemon(load_model(weights), DEVICE, thigh=load_thigh(thigh_weights), calibrations=calibrations,
                            calibration_protocol="stand-walk", left_knee_bias="symmetry", left_knee_bias_tau_s=2.0,
-                           **AS_FAST_AS_POSSIBLE)  # fmt: skip
+                           use_mag=False, **AS_FAST_AS_POSSIBLE)  # fmt: skip
     recorder = Recorder(bench.daemon.session, [DEVICE], Destination(folder=tmp_path))
     time.sleep(1.2)  # a status answer before the suit starts
     bench.send(replay_messages(DEVICE, suit, recording, 5))
     recorder.close()
     status = bench.close()
     assert status["calibration_protocol"] == "stand-walk"
-    assert status["left_knee_bias"] == {"mode": "symmetry", "tau_s": 2.0}
+    assert status["left_knee_bias"] == {"mode": "symmetry", "tau_s": 2.0} and status["use_mag"] is False
     live = [e for e in bench.estimates if e.status in ("ok", "degraded")]
     report = tmp_path / "rerun.json"
     assert main(["evaluate", "--recording", str(recorder.paths(DEVICE)[0]), "--report", str(report)]) == 0

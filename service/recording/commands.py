@@ -113,7 +113,8 @@ def add_evaluate_flags(evaluate: argparse.ArgumentParser) -> None:
 
 def evaluate_recording(args: argparse.Namespace) -> int:
     """The recording's input through the pipeline with ``--weights`` (default: the preset's), as
-    the recorded daemon ran it (its preset, thigh estimator and variances, from its status)."""
+    the recorded daemon ran it (its preset, protocol, magnetometer use, thigh estimator, variances
+    and left-knee bias, from its status)."""
     session = read_session(args.recording)
     status = session.status or {}
     sensors = status.get("sensors", args.sensors if args.sensors != "paper" else "full")
@@ -126,7 +127,8 @@ def evaluate_recording(args: argparse.Namespace) -> int:
     bias = status.get("left_knee_bias")
     estimates = rerun(session, sensors, load_model(weights), thigh, calibrations, args.imu_rate,
                       status.get("calibration_protocol", "tpose-moves"),
-                      None if bias is None else LeftKneeBias(bias["mode"], bias["tau_s"]))  # fmt: skip
+                      None if bias is None else LeftKneeBias(bias["mode"], bias["tau_s"]),
+                      status.get("use_mag", True))  # fmt: skip
     report = {
         "recording": str(args.recording), "sensors": sensors, "estimates": len(estimates),
         "weights": {"path": str(weights), "sha256": sha256(weights)},

@@ -63,15 +63,16 @@ def read_session(path: Path) -> RecordedSession:
 
 def rerun(session: RecordedSession, preset: str, model: AEPM, thigh: ThighRegressor | None,
           calibrations: SourceCalibrations | None, imu_rate_hz: float = 100.0, protocol: str = "tpose-moves",
-          left_knee_bias: LeftKneeBias | None = None) -> list[KneeEstimate]:  # fmt: skip
+          left_knee_bias: LeftKneeBias | None = None, use_mag: bool = True) -> list[KneeEstimate]:  # fmt: skip
     """The estimates of the recorded input, through a pipeline begun where the daemon began one,
-    with the daemon's calibration protocol and left-knee bias (its status says which)."""
+    with the daemon's calibration protocol, magnetometer use and left-knee bias (its status says
+    which)."""
     thigh_estimator = ThighEstimator(thigh) if thigh else None
     estimator = None  # the model's serving path, built once by the first pipeline
 
     def new_pipeline(start_s: float) -> DevicePipeline:
         nonlocal estimator
-        settings = PipelineSettings(preset, imu_rate_hz, start_s, protocol, left_knee_bias=left_knee_bias)
+        settings = PipelineSettings(preset, imu_rate_hz, start_s, protocol, use_mag, left_knee_bias=left_knee_bias)
         pipeline = DevicePipeline(settings, model, thigh_estimator, estimator, calibrations)
         estimator = pipeline.estimator
         return pipeline
