@@ -1,108 +1,193 @@
-"""Ship a trained run as ``aepm/weights/<preset>.pt`` with its card ``<preset>.json``.
+"""Ship trained runs as ``aepm/weights/<name>.pt`` with its card ``<name>.json``, in two steps.
 
-    python scripts/ship_weights.py RUN_DIR PRESET REPORT.json [NAME] [--imu IMU.json] [--cmu ANGLES.json IMU.json]
+    python scripts/ship_weights.py ship RUN_DIR [RUN_DIR ...] --preset full [--name NAME] [--fold-reports R.json ...]
+    python scripts/ship_weights.py evaluations NAME --angles S5.json [--targets DIR] [--cmu ANGLES.json IMU.json]
 
-NAME (default: the preset) ships another model of the preset beside it, as ``NAME.pt``: the
-streaming ``full-stream`` (a span model) beside the window model ``full``.
+``ship`` copies one run's ``best.pt`` (the model config and state dict only: tensors, loadable with
+``weights_only=True``), or makes one ensemble file of several runs' (``kneestream ensemble``), and
+writes the card: how each member was made (its settings, i.e. the command's flags, data, seed, how
+long it trained, its validation figure), the shipping rule that chose it (the section of
+docs/results/levers.md, copied at shipping) and the fold figures of its recipe (``--fold-reports``,
+the lever runs' fold-score reports). No test person is scored at this step: the rule is on the card
+before any figure of them is (the accuracy issue's honest selection).
 
-REPORT.json must be ``kneestream evaluate`` of RUN_DIR/best.pt on Human3.6M S5; the weights file is
-that file's copy (the model config and state dict only: tensors, loadable with
-``weights_only=True``). The card records how the run was made (its settings, i.e. the command's
-flags, data, seed), how long it trained, and the evaluation figures of REPORT.json; with ``--imu``,
-those of S5 through the IMU front end (``--input imu --noise mems --seed 0``), with ``--cmu``, of
-CMU subjects 3 and 6 (``cmu_bvh/03_01``, ``03_02``, ``06_01``) from angles and through the front end.
+``evaluations`` then adds the test figures to the card: ``--angles``, ``kneestream evaluate`` of
+the shipped file on Human3.6M S5 from the recordings' joint angles (AEPM alone; the paper code's
+measure, and the figures tests/test_shipped_weights.py checks the file against); ``--targets``, a
+folder of ``scripts/accuracy_targets.py run`` (the published, fused estimate through the IMU path:
+S5 per action, CMU 06_01 and 03_01, the held-out Bandai group); ``--cmu``, CMU subjects 3 and 6
+from angles and through the front end. Every report must be of the shipped file.
 """
 
 import argparse
 import json
 import shutil
+import statistics
 import sys
 from pathlib import Path
 
 import torch
 
+from aepm.ensemble import save_ensemble
 from aepm.weights import WEIGHTS_DIR, sha256
+
+ROOT = Path(__file__).resolve().parents[1]
+LEVERS_PAGE = ROOT / "docs" / "results" / "levers.md"
+RULE_HEADING = "## The shipping rule"
+FOLD_FIGURE_DATASETS = ("h36m", "cmu_bvh", "cmu_amc")  # as scripts/fold_levers.py
+
+
+def _member(run_dir: Path) -> dict:
+    """One run's record: its flags, seed, schedule, wall time and validation figure."""
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    settings, state = checkpoint["settings"], checkpoint["state"]
+    flags = {k: v for k, v in settings.items() if k not in ("data_root", "threads", "max_minutes")}
+    metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return {
+        "run_dir": run_dir.as_posix(),
+        "command": f"kneestream train --sensors {settings['preset']} --seed {settings['seed']} --run-dir "
+        f"{run_dir.as_posix()} (the flags below; resumed across sessions with the same command)",
+        "settings": flags,
+        "seed": settings["seed"],
+        "epochs_trained": state["epoch"],
+        "best_epoch": state["best_epoch"],
+        "best_validation_rmse_deg": state["best_rmse_deg"],
+        "training_wall_s": state["wall_s"],
+        "final_training_windows_per_s": metrics[-1]["windows_per_s"],
+        "best_sha256": sha256(run_dir / "best.pt"),
+    }
+
+
+def shipping_rule() -> str:
+    """The rule's section of the levers page, as it reads now (its subsections included)."""
+    text = LEVERS_PAGE.read_text()
+    start = text.index(RULE_HEADING)
+    end = text.find("\n## ", start + len(RULE_HEADING))
+    return text[start : end if end > 0 else len(text)].strip()
+
+
+def fold_figures(reports: list[Path]) -> dict:
+    """The recipe's fold figure over its lever runs (mean and spread over seeds), and each run's."""
+    runs = {}
+    for report in reports:
+        datasets = json.loads(report.read_text())["datasets"]
+        means = {d: datasets[d]["mean_over_categories_deg"] for d in FOLD_FIGURE_DATASETS}
+        runs[report.as_posix()] = {"fold_figure_deg": statistics.mean(means.values()), **means}
+    values = [r["fold_figure_deg"] for r in runs.values()]
+    return {
+        "fold_figure_deg": statistics.mean(values) if values else None,
+        "spread_deg": statistics.stdev(values) if len(values) > 1 else None,
+        "runs": runs,
+    }
+
+
+def ship(args: argparse.Namespace) -> int:
+    name = args.name or args.preset
+    members = [_member(run_dir) for run_dir in args.run_dirs]
+    if any(m["settings"]["preset"] != args.preset for m in members):
+        print(f"a run is not of preset {args.preset}", file=sys.stderr)
+        return 2
+    for run_dir in args.run_dirs:
+        if set(torch.load(run_dir / "best.pt", weights_only=True)) != {"config", "model"}:
+            print(f"{run_dir / 'best.pt'} is not a plain weights file", file=sys.stderr)
+            return 2
+    WEIGHTS_DIR.mkdir(exist_ok=True)
+    weights_path = WEIGHTS_DIR / f"{name}.pt"
+    if len(args.run_dirs) == 1:
+        shutil.copyfile(args.run_dirs[0] / "best.pt", weights_path)
+        made = f"a copy of {args.run_dirs[0].as_posix()}/best.pt"
+    else:
+        save_ensemble([run_dir / "best.pt" for run_dir in args.run_dirs], weights_path)
+        made = (
+            "kneestream ensemble "
+            + " ".join(f"{r.as_posix()}/best.pt" for r in args.run_dirs)
+            + (f" --out aepm/weights/{name}.pt")
+        )
+    held_out = all(m["settings"].get("hold_out_calibration", False) for m in members)
+    card = {
+        "preset": args.preset,
+        "name": name,
+        "kind": "model" if len(members) == 1 else f"ensemble of {len(members)} seeds (their samples pooled)",
+        "made_by": made,
+        "data": "../shared/data, splits in aepm/splits.toml (train split"
+        + (" without the calibration subjects" if held_out else "")
+        + "; validation for the best epoch)",
+        "members": members,
+        "training_wall_s_per_model": [m["training_wall_s"] for m in members],
+        "shipping_rule": {"page": LEVERS_PAGE.relative_to(ROOT).as_posix(), "text": shipping_rule()},
+        "fold_figures": fold_figures(args.fold_reports) if args.fold_reports else None,
+        "sha256": sha256(weights_path),
+        "size_bytes": weights_path.stat().st_size,
+    }
+    weights_path.with_suffix(".json").write_text(json.dumps(card, indent=2, ensure_ascii=False) + "\n")
+    print(f"{weights_path.relative_to(ROOT)} ({card['size_bytes']} bytes) and its card; no test person scored yet")
+    return 0
+
+
+def _of_shipped(report: dict, weights_path: Path, what: str) -> dict:
+    if report["weights"]["sha256"] != sha256(weights_path):
+        raise ValueError(f"{what} was made with other weights than {weights_path.name}")
+    return report
+
+
+def evaluations(args: argparse.Namespace) -> int:
+    weights_path = WEIGHTS_DIR / f"{args.name}.pt"
+    card_path = weights_path.with_suffix(".json")
+    card = json.loads(card_path.read_text())
+    preset, flag = card["preset"], f"--weights aepm/weights/{args.name}.pt "
+    try:
+        angles = _of_shipped(json.loads(args.angles.read_text()), weights_path, str(args.angles))
+        card["evaluation"] = {
+            "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {preset} {flag}"
+            "--report REPORT.json",
+            "overall": angles["overall"],
+            "categories": angles["categories"],
+        }
+        if args.targets:
+            targets = {}
+            for report_path in sorted(args.targets.glob("*.json")):
+                report = _of_shipped(json.loads(report_path.read_text()), weights_path, str(report_path))
+                files = {Path(k).name: v for k, v in report["files"].items()}
+                targets[report_path.stem] = {"overall": report["overall"], "categories": report["categories"],
+                                             "files": files}  # fmt: skip
+            card["targets"] = {
+                "command": f"python scripts/accuracy_targets.py run --out DIR -- {flag.strip()} (the published, fused "
+                "estimate through the IMU path, mems noise, seed 0)",
+                "groups": targets,
+            }
+        if args.cmu:
+            reports = [_of_shipped(json.loads(p.read_text()), weights_path, str(p)) for p in args.cmu]
+            card["cmu_evaluation"] = {
+                "command": "kneestream evaluate ../shared/data/cmu_bvh/03_01.bvh.gz 03_02.bvh.gz 06_01.bvh.gz --format "
+                f"bvh --sensors {preset} {flag}[--input imu --noise mems --seed 0] --report REPORT.json",
+                "angles": {Path(k).name: v for k, v in reports[0]["files"].items()},
+                "imu": {Path(k).name: v for k, v in reports[1]["files"].items()},
+            }
+    except ValueError as error:
+        print(f"ship_weights: {error}", file=sys.stderr)
+        return 2
+    card_path.write_text(json.dumps(card, indent=2, ensure_ascii=False) + "\n")
+    print(f"{card_path.relative_to(ROOT)}: evaluations added")
+    return 0
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(usage=__doc__)
-    parser.add_argument("run_dir", type=Path)
-    parser.add_argument("preset")
-    parser.add_argument("report", type=Path)
-    parser.add_argument("name", nargs="?")
-    parser.add_argument("--imu", type=Path)
-    parser.add_argument("--cmu", type=Path, nargs=2)
+    steps = parser.add_subparsers(dest="step", required=True)
+    first = steps.add_parser("ship")
+    first.add_argument("run_dirs", type=Path, nargs="+")
+    first.add_argument("--preset", required=True)
+    first.add_argument("--name")
+    first.add_argument("--fold-reports", type=Path, nargs="*", help="the recipe's lever runs' fold-score.json")
+    first.set_defaults(run=ship)
+    second = steps.add_parser("evaluations")
+    second.add_argument("name")
+    second.add_argument("--angles", type=Path, required=True)
+    second.add_argument("--targets", type=Path)
+    second.add_argument("--cmu", type=Path, nargs=2)
+    second.set_defaults(run=evaluations)
     args = parser.parse_args()
-    run_dir, preset, report_path, name = args.run_dir, args.preset, args.report, args.name or args.preset
-    best = torch.load(run_dir / "best.pt", weights_only=True)
-    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
-    report = json.loads(report_path.read_text())
-    settings = checkpoint["settings"]
-    if settings["preset"] != preset or report["sensors"] != preset:
-        print(f"run or report is not of preset {preset}", file=sys.stderr)
-        return 2
-    if set(best) != {"config", "model"}:
-        print(f"{run_dir / 'best.pt'} is not a plain weights file", file=sys.stderr)
-        return 2
-    if report["weights"]["sha256"] != sha256(run_dir / "best.pt"):
-        print("the report was made with other weights: evaluate the run's best.pt first", file=sys.stderr)
-        return 2
-    extra = [json.loads(p.read_text()) for p in ([args.imu] if args.imu else []) + list(args.cmu or [])]
-    if any(r["weights"]["sha256"] != report["weights"]["sha256"] or r["sensors"] != preset for r in extra):
-        print("the --imu and --cmu reports must be evaluations of the same weights and preset", file=sys.stderr)
-        return 2
-    WEIGHTS_DIR.mkdir(exist_ok=True)
-    weights_path = WEIGHTS_DIR / f"{name}.pt"
-    shutil.copyfile(run_dir / "best.pt", weights_path)
-    flags = {k: v for k, v in settings.items() if k not in ("data_root", "threads", "max_minutes")}
-    weights_flag = "" if name == preset else f"--weights aepm/weights/{name}.pt "
-    held_out = settings.get("hold_out_calibration", False)
-    metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    card = {
-        "preset": preset,
-        "name": name,
-        "command": f"kneestream train --sensors {preset} --seed {settings['seed']}"
-        + (" --hold-out-calibration" if held_out else "")
-        + " (settings below; resumed across sessions with the same command)",
-        "settings": flags,
-        "data": "../shared/data, splits in aepm/splits.toml (train split"
-        + (" without the calibration subjects" if held_out else "")
-        + "; validation for early stopping)",
-        "seed": settings["seed"],
-        "epochs_trained": checkpoint["state"]["epoch"],
-        "best_epoch": checkpoint["state"]["best_epoch"],
-        "best_validation_rmse_deg": checkpoint["state"]["best_rmse_deg"],
-        "training_wall_s": checkpoint["state"]["wall_s"],
-        "windows_per_epoch": settings["windows_per_epoch"],
-        "final_training_windows_per_s": metrics[-1]["windows_per_s"],
-        "evaluation": {
-            "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {preset} "
-            + weights_flag
-            + "--report REPORT.json",
-            "overall": report["overall"],
-            "categories": report["categories"],
-        },
-        "sha256": sha256(weights_path),
-        "size_bytes": weights_path.stat().st_size,
-    }
-    if args.imu:
-        imu = extra.pop(0)
-        card["imu_evaluation"] = {
-            "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {preset} {weights_flag}"
-            "--input imu --noise mems --seed 0 --report REPORT.json",
-            "overall": imu["overall"],
-            "categories": imu["categories"],
-        }
-    if args.cmu:
-        card["cmu_evaluation"] = {
-            "command": "kneestream evaluate ../shared/data/cmu_bvh/03_01.bvh.gz 03_02.bvh.gz 06_01.bvh.gz --format bvh "
-            f"--sensors {preset} {weights_flag}[--input imu --noise mems --seed 0] --report REPORT.json",
-            "angles": {Path(k).name: v for k, v in extra[0]["files"].items()},
-            "imu": {Path(k).name: v for k, v in extra[1]["files"].items()},
-        }
-    weights_path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
-    print(f"{weights_path} ({card['size_bytes']} bytes) and its card")
-    return 0
+    return args.run(args)
 
 
 if __name__ == "__main__":
