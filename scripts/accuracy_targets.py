@@ -3,11 +3,13 @@ whole IMU path (`mems`, seed 0) on the people no model of the chain trained on.
 
     python scripts/accuracy_targets.py run --out reports/targets/shipped [-- --weights W ...]
     python scripts/accuracy_targets.py table reports/targets/shipped [reports/targets/new ...]
+    python scripts/accuracy_targets.py groups reports/targets/shipped [reports/targets/new ...]
 
 ``run`` calls ``kneestream evaluate`` once per group (what follows ``--`` is passed to each call:
 other weights, their variance calibration); ``table`` prints the targets against each folder's
-reports. Groups: Human3.6M S5 (13 actions; walking), CMU 06_01 and 03_01, and running in the
-Bandai dataset-2 style group that no model trains on (feminine + youthful).
+reports; ``groups`` every category of every group beside each other. Groups: Human3.6M S5 (13
+actions; walking), CMU 06_01 and 03_01, and running in the Bandai dataset-2 style group that no
+model trains on (feminine + youthful).
 """
 
 import argparse
@@ -73,12 +75,33 @@ def table(folders: list[Path]) -> str:
     return "\n".join(lines)
 
 
+def per_group_table(folders: list[Path]) -> str:
+    """Every category of every group (S5 per action, the CMU takes, the Bandai group's), one column
+    per folder: flexion RMSE and the ±2σ coverage of the published estimate."""
+    reports = {f: {g: json.loads((f / f"{g}.json").read_text()) for g in GROUPS if (f / f"{g}.json").exists()}
+               for f in folders}  # fmt: skip
+    header = " | ".join(f"{f.name} RMSE | ±2σ" for f in folders)
+    lines = [f"| group | category | {header} |", "|---|---|" + "---:|---:|" * len(folders)]
+    for group in GROUPS:
+        categories = next((r[group]["categories"] for r in reports.values() if group in r), {})
+        for category in [*categories, "overall"]:
+            cells = []
+            for folder in folders:
+                report = reports[folder].get(group)
+                row = None if report is None else (report["overall"] if category == "overall"
+                                                   else report["categories"].get(category))  # fmt: skip
+                cells += ["–", "–"] if row is None else [f"{row['mean_rmse_deg']:.2f}", f"{row['coverage_2sigma']:.2f}"]
+            name = f"**{category}**" if category == "overall" else category
+            lines.append(f"| {group} | {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     argv = sys.argv[1:]
     extra = argv[argv.index("--") + 1 :] if "--" in argv else []
     argv = argv[: argv.index("--")] if "--" in argv else argv
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("action", choices=("run", "table"))
+    parser.add_argument("action", choices=("run", "table", "groups"))
     parser.add_argument("folders", nargs="*", type=Path)
     parser.add_argument("--out", type=Path)
     parser.add_argument("--groups", default=",".join(GROUPS))
@@ -87,8 +110,10 @@ def main() -> None:
         if args.out is None:
             parser.error("run needs --out")
         run(args.out, extra, args.groups.split(","))
-    else:
+    elif args.action == "table":
         print(table(args.folders))
+    else:
+        print(per_group_table(args.folders))
 
 
 if __name__ == "__main__":
