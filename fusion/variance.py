@@ -13,11 +13,13 @@ a Gaussian's (see ``fit_variance``).
 """
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import minimize
+
+from aepm.left_knee_bias import LeftKneeBias
 
 SOURCES = ("aepm", "thigh", "fused")
 # What an honest Gaussian variance gives, and the tolerance the system is held to (DESIGN.md).
@@ -110,6 +112,9 @@ class SourceCalibrations:
     aepm: VarianceModel = VarianceModel()
     thigh: VarianceModel = VarianceModel()
     fused: VarianceModel = VarianceModel()
+    # The correction of AEPM's mean the fit saw (aepm/left_knee_bias.py; None: none). The variances
+    # hold for the estimate with it, so whoever applies them applies it too (served_left_knee_bias).
+    left_knee_bias: LeftKneeBias | None = None
 
     def of(self, source: str) -> VarianceModel:
         return getattr(self, source)
@@ -117,13 +122,37 @@ class SourceCalibrations:
 
 def save_calibrations(calibrations: SourceCalibrations, record: dict, path: str | Path) -> None:
     """The calibrations plus ``record`` (how they were fitted, and the validation figures)."""
-    payload = {**record, "calibrations": {s: asdict(calibrations.of(s)) for s in SOURCES}}
-    Path(path).write_text(json.dumps(payload, indent=2) + "\n")
+    bias = calibrations.left_knee_bias
+    payload = {**record, "left_knee_bias": None if bias is None else asdict(bias),
+               "calibrations": {s: asdict(calibrations.of(s)) for s in SOURCES}}  # fmt: skip
+    Path(path).write_text(json.dumps(payload, indent=2, ensure_ascii=False) + "\n")
 
 
 def load_calibrations(path: str | Path) -> SourceCalibrations:
     try:
-        saved = json.loads(Path(path).read_text())["calibrations"]
-        return SourceCalibrations(**{s: VarianceModel(**saved[s]) for s in SOURCES})
+        payload = json.loads(Path(path).read_text())
+        saved, bias = payload["calibrations"], payload.get("left_knee_bias")
+        return SourceCalibrations(**{s: VarianceModel(**saved[s]) for s in SOURCES},
+                                  left_knee_bias=None if bias is None else LeftKneeBias(**bias))  # fmt: skip
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{path}: not a variance calibration file ({error})") from None
+
+
+BIAS_CHOICES = ("as-calibrated", "symmetry", "none")
+DEFAULT_BIAS_TAU_S = 10.0
+
+
+def served_left_knee_bias(
+    mode: str, tau_s: float | None, calibrations: SourceCalibrations | None
+) -> LeftKneeBias | None:
+    """The correction to serve: ``as-calibrated`` the one the variance calibration was fitted with
+    (none without a calibration, or with one fitted without), ``none``, or ``symmetry`` as asked.
+    ``tau_s`` (None: the calibration's, else 10 s) sets its time constant."""
+    if mode not in BIAS_CHOICES:
+        raise ValueError(f"left-knee bias {mode!r}: choose {', '.join(BIAS_CHOICES)}")
+    if mode == "none":
+        return None
+    if mode == "as-calibrated":
+        fitted = calibrations.left_knee_bias if calibrations is not None else None
+        return fitted if fitted is None or tau_s is None else replace(fitted, tau_s=tau_s)
+    return LeftKneeBias(mode, DEFAULT_BIAS_TAU_S if tau_s is None else tau_s)

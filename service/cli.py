@@ -38,7 +38,7 @@ from service.cockpit import add_cockpit_commands
 from service.commands import add_commands
 from service.demo import run_demo
 from service.fusion_commands import add_datasets_flag, add_fusion_commands, add_hold_out_flag
-from service.model_commands import add_left_knee_bias_flags, add_model_commands, left_knee_bias_of
+from service.model_commands import add_model_commands, add_served_bias_flags, served_bias_of
 from service.recording.commands import add_evaluate_flags, evaluate_recording, inspect_recording, is_recording
 from service.rig_command import add_rig_commands
 from service.suit_commands import add_suit_flags, evaluate_suit, inspect_suit
@@ -146,18 +146,19 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"--estimator {args.estimator} needs a sensor preset (full, sparse8 or legs4), not paper")
     weights = args.weights or default_weights(args.sensors)
     model = load_model(weights)
-    calibration_path, calibrations = None, None
     thigh_path = args.thigh_weights or default_thigh_weights()
-    if args.variance == "calibrated" and args.sensors != "paper":
-        calibration_path, calibrations = calibrations_for(weights, thigh_path, args.calibration)
-        if calibrations is None:
-            print(f"kneestream: no variance calibration fitted for {Path(weights).name}: the sources' own variances",
-                  file=sys.stderr)  # fmt: skip
+    found_path, found = (None, None) if args.sensors == "paper" else calibrations_for(weights, thigh_path,
+                                                                                        args.calibration)  # fmt: skip
+    # the correction the service publishes with these weights (their calibration's), or the one asked for
+    if (bias := served_bias_of(args, found)) is not None and args.sensors == "paper":
+        raise ValueError("--left-knee-bias needs a sensor preset (full, sparse8 or legs4), not paper")
+    calibration_path, calibrations = (found_path, found) if args.variance == "calibrated" else (None, None)
+    if args.variance == "calibrated" and args.sensors != "paper" and calibrations is None:
+        print(f"kneestream: no variance calibration fitted for {Path(weights).name}: the sources' own variances",
+              file=sys.stderr)  # fmt: skip
     calibrations = calibrations or SourceCalibrations()
     thigh = load_thigh(thigh_path) if args.estimator != "aepm" or calibration_path else None
     results, figures, nis = {}, args.figures or args.report.with_suffix(""), []
-    if (bias := left_knee_bias_of(args)) is not None and args.sensors == "paper":
-        raise ValueError("--left-knee-bias needs a sensor preset (full, sparse8 or legs4), not paper")
     figures.mkdir(parents=True, exist_ok=True)
     for path in _expand(args.data, args.format):
         track = _track(path, args)
@@ -307,7 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--report", type=Path, required=True, help="OUT.json (a .md table goes beside it)")
     evaluate.add_argument("--figures", type=Path, help="folder for the per-file PNGs (default: beside the report)")
     add_evaluate_flags(evaluate)
-    add_left_knee_bias_flags(evaluate)
+    add_served_bias_flags(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
     attention = commands.add_parser("attention", help="where the masked knee looks: spatial attention per layer")

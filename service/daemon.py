@@ -44,13 +44,12 @@ import torch
 import zenoh
 
 from aepm.ensemble import AEPMEnsemble
-from aepm.left_knee_bias import LeftKneeBias
 from aepm.model import AEPM
 from aepm.serving import serving_estimator
 from aepm.windows import MODEL_RATE_HZ
 from fusion.calibrated import SourceEstimate as RawEstimate
 from fusion.thigh import ThighEstimator, ThighRegressor
-from fusion.variance import SourceCalibrations
+from fusion.variance import SourceCalibrations, served_left_knee_bias
 from imu_pose.calibration import CalibrationError
 from imu_pose.presets import PRESETS
 from imu_pose.segments import SEGMENTS
@@ -111,8 +110,13 @@ class Daemon:
         calibrations: SourceCalibrations | None = None,
     ) -> None:
         self.settings, self.model, self.thigh, self.calibrations = settings, model, thigh, calibrations
-        self.left_knee_bias = (LeftKneeBias(settings.left_knee_bias, settings.left_knee_bias_tau_s)
-                               if settings.left_knee_bias else None)  # fmt: skip
+        self.left_knee_bias = served_left_knee_bias(settings.left_knee_bias, settings.left_knee_bias_tau_s,
+                                                    calibrations)  # fmt: skip
+        if calibrations is not None and self.left_knee_bias != calibrations.left_knee_bias:
+            log.warning(json.dumps({"event": "left_knee_bias_not_as_calibrated",
+                                    "served": None if self.left_knee_bias is None else asdict(self.left_knee_bias),
+                                    "calibrated": (None if calibrations.left_knee_bias is None
+                                                   else asdict(calibrations.left_knee_bias))}))  # fmt: skip
         # The models run in ONNX Runtime, one thread each; torch only exports them, here: one
         # thread, so that no OpenMP team is left spinning against the filters and Zenoh's threads.
         torch.set_num_threads(1)

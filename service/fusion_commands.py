@@ -4,7 +4,7 @@ calibration split with the fold split through fold models)."""
 
 import argparse
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from aepm.train import DEFAULT_DATASETS, parse_datasets
@@ -52,6 +52,7 @@ def _fit_variance(args: argparse.Namespace) -> int:
         for series in collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split, bias)
     ]
     calibrations, figures = fit_from_series(held_out)
+    calibrations = replace(calibrations, left_knee_bias=bias)  # the correction the fit saw, on the file
     out = args.out or default_calibrations(args.sensors)
     record = {
         "command": f"kneestream fit-variance --sensors {args.sensors} --split {args.split} --noise {args.noise} "
@@ -59,8 +60,6 @@ def _fit_variance(args: argparse.Namespace) -> int:
                    + (f" --fold-weights {' '.join(map(str, args.fold_weights))}" if args.fold_weights else "")
                    + (f" --left-knee-bias {bias.mode} --bias-tau-s {bias.tau_s:g}" if bias else "")
                    + (f" --out {out}" if args.out else ""),
-        # the correction the series were fitted with: the service must publish with the same one
-        "left_knee_bias": None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s},
         "split": args.split, "inputs": ["angles", "imu"],
         "aepm_weights": {"path": Path(aepm_path).name, "sha256": sha256(aepm_path)},
         "thigh_weights": {"path": Path(thigh_path).name, "sha256": sha256(thigh_path)},

@@ -11,6 +11,7 @@ from aepm.left_knee_bias import MODES, LeftKneeBias
 from aepm.splits import N_PERSON_FOLDS
 from aepm.train import DEFAULT_DATASETS, parse_datasets
 from aepm.weights import load_model, sha256
+from fusion.variance import BIAS_CHOICES, DEFAULT_BIAS_TAU_S, SourceCalibrations, served_left_knee_bias
 from imu_pose.datasets import require_data_root
 
 
@@ -21,6 +22,22 @@ def add_left_knee_bias_flags(parser: argparse.ArgumentParser, modes: tuple[str, 
 
 def left_knee_bias_of(args: argparse.Namespace) -> LeftKneeBias | None:
     return LeftKneeBias(args.left_knee_bias, args.bias_tau_s) if args.left_knee_bias else None
+
+
+def add_served_bias_flags(parser: argparse.ArgumentParser) -> None:
+    """The flags of a command that scores what the service publishes (``evaluate``)."""
+    parser.add_argument(
+        "--left-knee-bias", choices=(*BIAS_CHOICES, "mirror"), default="as-calibrated",
+        help="correct the estimate by the left knee: as the variance calibration was fitted (the default, "
+        "as the service does), none, symmetry, or mirror (offline only)",
+    )  # fmt: skip
+    parser.add_argument("--bias-tau-s", type=float, help="its time constant (s; default: the calibration's, else 10)")
+
+
+def served_bias_of(args: argparse.Namespace, calibrations: SourceCalibrations | None) -> LeftKneeBias | None:
+    if args.left_knee_bias == "mirror":
+        return LeftKneeBias("mirror", DEFAULT_BIAS_TAU_S if args.bias_tau_s is None else args.bias_tau_s)
+    return served_left_knee_bias(args.left_knee_bias, args.bias_tau_s, calibrations)
 
 
 def _fold_score(args: argparse.Namespace) -> int:

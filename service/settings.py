@@ -39,9 +39,11 @@ class ServeSettings(BaseSettings):
     calibration_protocols: dict[str, CalibrationProtocol] = Field(default_factory=dict)
     output_rate: Literal["model", "imu"] = "model"  # estimates at 50 Hz, or at the IMU rate (predictions between)
     # AEPM's mean corrected by the wearer's measured left knee (aepm/left_knee_bias.py, a lever of
-    # the accuracy issue): off unless asked for; its slow mean's time constant.
-    left_knee_bias: Literal["symmetry"] | None = None
-    left_knee_bias_tau_s: float = Field(10.0, gt=0.0, le=3600.0)
+    # the accuracy issue): by default the correction the variance calibration was fitted with (its
+    # variances hold for that estimate), or none, or the symmetry; its slow mean's time constant
+    # (None: the calibration's, else 10 s).
+    left_knee_bias: Literal["as-calibrated", "symmetry", "none"] = "as-calibrated"
+    left_knee_bias_tau_s: float | None = Field(None, gt=0.0, le=3600.0)
     max_queued_messages: int = Field(20_000, ge=100, le=1_000_000)  # beyond: the oldest are dropped
     max_queue_age_s: float = Field(0.5, gt=0.0, le=60.0)  # messages waiting longer are dropped
     max_payload_bytes: int = Field(262_144, ge=1024, le=16_777_216)  # larger messages are refused unread

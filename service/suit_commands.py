@@ -15,7 +15,7 @@ from imu_pose.presets import PRESETS
 from imu_pose.readers.suit_recording import read_suit
 from imu_pose.readers.truth_csv import read_truth_csv
 from imu_pose.suit_inspection import summarise_suit
-from service.model_commands import left_knee_bias_of
+from service.model_commands import served_bias_of
 from service.suit_evaluation import run_suit, scored
 from service.suit_replay import suit_messages
 
@@ -50,7 +50,7 @@ def evaluate_suit(args: argparse.Namespace) -> int:
     weights = args.weights or default_weights(args.sensors)
     thigh_path = args.thigh_weights or default_thigh_weights()
     calibration_path, calibrations = calibrations_for(weights, thigh_path, args.calibration)
-    bias = left_knee_bias_of(args)
+    bias = served_bias_of(args, calibrations)
     run = run_suit(recording, args.sensors, load_model(weights), ThighEstimator(load_thigh(thigh_path)),
                    calibrations if args.variance == "calibrated" else None, left_knee_bias=bias)  # fmt: skip
     scores, frames = scored(run, args.estimator, truth)

@@ -8,10 +8,12 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from aepm.left_knee_bias import LeftKneeBias
 from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
 from fusion.weights import calibrations_for, default_thigh_weights
@@ -86,14 +88,16 @@ def test_the_recorded_input_rerun_offline_gives_the_live_estimates(recorded):
 
 
 def test_a_rerun_takes_the_recorded_daemons_protocol_magnetometer_and_left_knee_bias(data_root, tmp_path):
-    """A daemon on the stand-walk protocol without magnetometers, with the left knee's symmetry:
-    its status says so, and ``evaluate --recording`` runs the recorded input as it did."""
+    """A daemon on the stand-walk protocol without magnetometers, with the left knee's symmetry that
+    its variance calibration was fitted with: its status says so, and ``evaluate --recording``
+    runs the recorded input as it did."""
     weights, thigh_weights = default_weights("full"), default_thigh_weights()
     _, calibrations = calibrations_for(weights, thigh_weights)
+    fitted_with_symmetry = replace(calibrations, left_knee_bias=LeftKneeBias("symmetry", 2.0))
     recording, suit = walk_suit(data_root / "cmu_bvh/07_01.bvh.gz", protocol="stand-walk")
-    bench = LoopbackDaemon(load_model(weights), DEVICE, thigh=load_thigh(thigh_weights), calibrations=calibrations,
-                           calibration_protocol="stand-walk", left_knee_bias="symmetry", left_knee_bias_tau_s=2.0,
-                           use_mag=False, **AS_FAST_AS_POSSIBLE)  # fmt: skip
+    bench = LoopbackDaemon(load_model(weights), DEVICE, thigh=load_thigh(thigh_weights),
+                           calibrations=fitted_with_symmetry, calibration_protocol="stand-walk", use_mag=False,
+                           **AS_FAST_AS_POSSIBLE)  # fmt: skip
     recorder = Recorder(bench.daemon.session, [DEVICE], Destination(folder=tmp_path))
     time.sleep(1.2)  # a status answer before the suit starts
     bench.send(replay_messages(DEVICE, suit, recording, 5))

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from aepm.left_knee_bias import LeftKneeBias
 from fusion.calibrated import CalibratedFusion, SourceEstimate
 from fusion.kalman import FusionSettings
 from fusion.variance import (
@@ -12,6 +13,7 @@ from fusion.variance import (
     fit_variance,
     load_calibrations,
     save_calibrations,
+    served_left_knee_bias,
 )
 
 
@@ -43,6 +45,24 @@ def test_calibrations_round_trip_and_bad_files_fail_in_one_line(tmp_path):
     (tmp_path / "bad.json").write_text('{"calibrations": {"aepm": {}}}')
     with pytest.raises(ValueError, match="not a variance calibration file"):
         load_calibrations(tmp_path / "bad.json")
+
+
+def test_the_left_knee_correction_travels_with_the_variances_it_was_fitted_with(tmp_path):
+    fitted = SourceCalibrations(aepm=VarianceModel(1.0, 0.5, 0.3), left_knee_bias=LeftKneeBias("symmetry", 8.0))
+    path = tmp_path / "variance.json"
+    save_calibrations(fitted, {"split": "calibration"}, path)
+    loaded = load_calibrations(path)
+    assert loaded == fitted and loaded.left_knee_bias == LeftKneeBias("symmetry", 8.0)
+    # served as calibrated by default, its time constant or another; none on request
+    assert served_left_knee_bias("as-calibrated", None, loaded) == LeftKneeBias("symmetry", 8.0)
+    assert served_left_knee_bias("as-calibrated", 3.0, loaded) == LeftKneeBias("symmetry", 3.0)
+    assert served_left_knee_bias("none", None, loaded) is None
+    # a calibration fitted without it, or none at all, serves none unless asked for
+    assert served_left_knee_bias("as-calibrated", None, SourceCalibrations()) is None
+    assert served_left_knee_bias("as-calibrated", None, None) is None
+    assert served_left_knee_bias("symmetry", None, None) == LeftKneeBias("symmetry", 10.0)
+    with pytest.raises(ValueError, match="choose as-calibrated, symmetry, none"):
+        served_left_knee_bias("median", None, loaded)
 
 
 def test_calibrated_fusion_publishes_calibrated_variances():
