@@ -5,12 +5,15 @@ seed with a short fixed schedule, score it on the fold's people, and print the l
     python scripts/fold_levers.py run --recipes more-people --serving symmetry-10   # a serving lever
     python scripts/fold_levers.py ensemble --recipes point --seeds 0,1,2 [--serving symmetry-10]
     python scripts/fold_levers.py table [--folds 0]                                 # markdown
+    python scripts/fold_levers.py full --recipes R --seeds 0,1   # the chosen recipe, shipped schedule
 
 A run's folder is ``training/levers/<recipe>-f<fold>-s<seed>/``: the trainer's checkpoint (until the
 run is finished), metrics, summary, and ``fold-score.json``; a serving lever (the same model,
 served otherwise) adds ``fold-score-<lever>.json``. An ensemble of a recipe's seeds (their mean
 estimates averaged, as ``kneestream ensemble`` serves them) is scored into
-``training/levers/ensembles/<recipe>-f<fold>-s<seeds>/``. Nothing here reads a test person.
+``training/levers/ensembles/<recipe>-f<fold>-s<seeds>/``. ``full`` trains the recipe the rule chose on
+the shipped schedule with every fold's people, into ``training/<recipe>-s<seed>/`` (resumes; scores
+nothing). Nothing here reads a test person.
 """
 
 import argparse
@@ -88,6 +91,33 @@ def run(recipes: list[str], folds: list[int], seeds: list[int], serving: list[st
                 (ROOT / folder / "checkpoint.pt").unlink(missing_ok=True)  # finished: summary, metrics, best.pt stay
 
 
+# The shipped schedule (docs/training.md): 16 epochs of four times the short schedule's windows,
+# best-of-N from the 11th, early stop after 8 epochs without a better one; every fold's people.
+FULL_EPOCHS = ["--epochs", "16", "--stage-two-epoch", "10", "--patience", "8"]
+
+
+def full_command(recipe: str, seed: int) -> list[str]:
+    """``kneestream train`` flags of a recipe on the shipped schedule, all folds' people together."""
+    args = [*SCHEDULE, *RECIPES[recipe][1]]
+    for flag in ("--epochs", "--stage-two-epoch", "--patience"):
+        at = args.index(flag)
+        del args[at : at + 2]
+    windows = [int(args[i + 1]) for i, a in enumerate(args) if a == "--windows-per-epoch"][-1]  # the recipe's last
+    while "--windows-per-epoch" in args:
+        at = args.index("--windows-per-epoch")
+        del args[at : at + 2]
+    return [*args, *FULL_EPOCHS, "--windows-per-epoch", str(4 * windows), "--seed", str(seed),
+            "--run-dir", str(Path("training") / f"{recipe}-s{seed}")]  # fmt: skip
+
+
+def full(recipes: list[str], seeds: list[int]) -> None:
+    """Train each recipe's seeds on the shipped schedule (resumes); nothing is scored here."""
+    for recipe in recipes:
+        for seed in seeds:
+            subprocess.run([sys.executable, "-m", "service.cli", "train", *full_command(recipe, seed)],
+                           check=True, cwd=ROOT)  # fmt: skip
+
+
 def _score(folder: Path, weights: list[Path], fold: int, serving: list[str]) -> None:
     """``fold-score.json`` of the models (an ensemble if several) in ``folder``, and one per serving
     lever; reports already there are kept."""
@@ -150,7 +180,7 @@ def table(folds: list[int]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("action", choices=("run", "ensemble", "table"))
+    parser.add_argument("action", choices=("run", "ensemble", "table", "full"))
     parser.add_argument("--recipes", default=",".join(RECIPES))
     parser.add_argument("--folds", default="0")
     parser.add_argument("--seeds", default="0,1,2")
@@ -163,6 +193,8 @@ def main() -> None:
             parser.error(f"no such lever: {', '.join(sorted(unknown))}")
         act = run if args.action == "run" else ensemble
         act(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")], serving)
+    elif args.action == "full":
+        full(args.recipes.split(","), [int(s) for s in args.seeds.split(",")])
     else:
         print(table(folds))
 
