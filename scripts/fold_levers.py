@@ -5,6 +5,7 @@ seed with a short fixed schedule, score it on the fold's people, and print the l
     python scripts/fold_levers.py run --recipes more-people --serving symmetry-10   # a serving lever
     python scripts/fold_levers.py ensemble --recipes point --seeds 0,1,2 [--serving symmetry-10]
     python scripts/fold_levers.py table [--folds 0]                                 # markdown
+    python scripts/fold_levers.py rule [--folds 0]      # the shipping rule applied to the runs there are
     python scripts/fold_levers.py full --recipes R --seeds 0,1   # the chosen recipe, shipped schedule
 
 A run's folder is ``training/levers/<recipe>-f<fold>-s<seed>/``: the trainer's checkpoint (until the
@@ -178,9 +179,62 @@ def table(folds: list[int]) -> str:
     return "\n".join(lines)
 
 
+# The shipping rule's comparisons (docs/results/levers.md): each training change against the base
+# recipe, on the same frames (a 57-frame model scores from frame 56: the base's from-56 reports).
+BASE_RECIPE = "more-people"
+RULE_CANDIDATES = {"point": "", "gait-cycle": "-from-56", "point-gait-cycle": "-from-56"}
+MIN_SEEDS = 3
+
+
+def _seed_figures(recipe: str, fold: int, lever: str = "") -> dict[int, dict[str, float]]:
+    reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json"))
+    return {int(r.parent.name.rsplit("-s", 1)[1]): _figures(r) for r in reports}
+
+
+def rule(fold: int) -> str:
+    """The rule applied to the runs there are: each verdict with the figures it rests on."""
+    lines = [f"Fold {fold}: training changes against {BASE_RECIPE} (fold figure, mean ± sd over seeds):"]
+    kept, undecided = [], []
+    for recipe, base_lever in RULE_CANDIDATES.items():
+        base, runs = _seed_figures(BASE_RECIPE, fold, base_lever), _seed_figures(recipe, fold)
+        if len(base) < MIN_SEEDS or len(runs) < MIN_SEEDS:
+            lines.append(f"- {recipe}: {len(runs)} seeds (and {len(base)} of the base): not decided")
+            undecided.append(recipe)
+            continue
+        a, b = [f["fold figure"] for f in runs.values()], [f["fold figure"] for f in base.values()]
+        walk_a, walk_b = (statistics.mean(f["h36m walking"] for f in x.values()) for x in (runs, base))
+        gain = statistics.mean(b) - statistics.mean(a)
+        standard_error = (statistics.stdev(a) ** 2 + statistics.stdev(b) ** 2) ** 0.5 / MIN_SEEDS**0.5
+        passes = gain > standard_error and walk_a <= walk_b
+        if passes:
+            kept.append((statistics.mean(a), recipe))
+        lines.append(
+            f"- {recipe}: {statistics.mean(a):.2f} ± {statistics.stdev(a):.2f} against {statistics.mean(b):.2f} ± "
+            f"{statistics.stdev(b):.2f} ({BASE_RECIPE}{base_lever}); gain {gain:.2f}, its standard error "
+            f"{standard_error:.2f}; Human3.6M walking {walk_a:.2f} against {walk_b:.2f}: "
+            + ("kept" if passes else "not kept")
+        )
+    chosen = min(kept)[1] if kept else BASE_RECIPE
+    lines.append(f"Recipe: {chosen}" + (f" (not final: {', '.join(undecided)} undecided)." if undecided else "."))
+    plain, corrected = _seed_figures(chosen, fold), _seed_figures(chosen, fold, "-symmetry-10")
+    if len(plain) >= MIN_SEEDS and set(plain) <= set(corrected):
+        lowered = all(corrected[s]["fold figure"] < plain[s]["fold figure"] for s in plain)
+        changes = ", ".join(f"{plain[k]['fold figure']:.2f} -> {corrected[k]['fold figure']:.2f}" for k in sorted(plain))
+        lines.append(f"Serving lever symmetry-10 on its seeds: {changes}: " + ("kept" if lowered else "not kept"))
+    for lever in ("", "-symmetry-10"):
+        report = ROOT / LEVERS / "ensembles" / f"{chosen}-f{fold}-s01" / f"fold-score{lever}.json"
+        members = [_seed_figures(chosen, fold, lever).get(s) for s in (0, 1)]
+        if report.exists() and all(members):
+            mean = statistics.mean(m["fold figure"] for m in members)  # type: ignore[index]
+            figure = _figures(report)["fold figure"]
+            lines.append(f"Ensemble of seeds 0, 1{lever or ''}: {figure:.2f} against its members' {mean:.2f} "
+                         f"(gain {mean - figure:.2f}; ships if > 0.2 and the latency holds)")  # fmt: skip
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("action", choices=("run", "ensemble", "table", "full"))
+    parser.add_argument("action", choices=("run", "ensemble", "table", "full", "rule"))
     parser.add_argument("--recipes", default=",".join(RECIPES))
     parser.add_argument("--folds", default="0")
     parser.add_argument("--seeds", default="0,1,2")
@@ -193,6 +247,8 @@ def main() -> None:
             parser.error(f"no such lever: {', '.join(sorted(unknown))}")
         act = run if args.action == "run" else ensemble
         act(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")], serving)
+    elif args.action == "rule":
+        print("\n\n".join(rule(fold) for fold in folds))
     elif args.action == "full":
         full(args.recipes.split(","), [int(s) for s in args.seeds.split(",")])
     else:
