@@ -219,7 +219,8 @@ def rule(fold: int) -> str:
     plain, corrected = _seed_figures(chosen, fold), _seed_figures(chosen, fold, "-symmetry-10")
     if len(plain) >= MIN_SEEDS and set(plain) <= set(corrected):
         lowered = all(corrected[s]["fold figure"] < plain[s]["fold figure"] for s in plain)
-        changes = ", ".join(f"{plain[k]['fold figure']:.2f} -> {corrected[k]['fold figure']:.2f}" for k in sorted(plain))
+        figure = "fold figure"
+        changes = ", ".join(f"{plain[k][figure]:.2f} -> {corrected[k][figure]:.2f}" for k in sorted(plain))
         lines.append(f"Serving lever symmetry-10 on its seeds: {changes}: " + ("kept" if lowered else "not kept"))
     for lever in ("", "-symmetry-10"):
         report = ROOT / LEVERS / "ensembles" / f"{chosen}-f{fold}-s01" / f"fold-score{lever}.json"
