@@ -191,12 +191,28 @@ def _seed_figures(recipe: str, fold: int, lever: str = "") -> dict[int, dict[str
     return {int(r.parent.name.rsplit("-s", 1)[1]): _figures(r) for r in reports}
 
 
+def _passes(a: list[float], b: list[float]) -> bool:
+    """The rule's test on fold figures alone: the gain over its standard error."""
+    standard_error = (statistics.stdev(a) ** 2 + statistics.stdev(b) ** 2) ** 0.5 / MIN_SEEDS**0.5
+    return statistics.mean(b) - statistics.mean(a) > standard_error
+
+
+def _a_last_seed_could_pass(runs: dict, base: dict) -> bool:
+    a, b = [f["fold figure"] for f in runs.values()], [f["fold figure"] for f in base.values()]
+    return any(_passes([*a, x / 100], b) for x in range(0, 6001))
+
+
 def rule(fold: int) -> str:
     """The rule applied to the runs there are: each verdict with the figures it rests on."""
     lines = [f"Fold {fold}: training changes against {BASE_RECIPE} (fold figure, mean ± sd over seeds):"]
     kept, undecided = [], []
     for recipe, base_lever in RULE_CANDIDATES.items():
         base, runs = _seed_figures(BASE_RECIPE, fold, base_lever), _seed_figures(recipe, fold)
+        if len(base) >= MIN_SEEDS and len(runs) == MIN_SEEDS - 1 and not _a_last_seed_could_pass(runs, base):
+            figures = ", ".join(f"{f['fold figure']:.2f}" for f in runs.values())
+            lines.append(f"- {recipe}: seeds {figures}: not kept, whatever its last seed (no figure from 0 to 60 "
+                         "deg would pass: a low one widens the spread as fast as it lowers the mean)")  # fmt: skip
+            continue
         if len(base) < MIN_SEEDS or len(runs) < MIN_SEEDS:
             lines.append(f"- {recipe}: {len(runs)} seeds (and {len(base)} of the base): not decided")
             undecided.append(recipe)
@@ -205,7 +221,7 @@ def rule(fold: int) -> str:
         walk_a, walk_b = (statistics.mean(f["h36m walking"] for f in x.values()) for x in (runs, base))
         gain = statistics.mean(b) - statistics.mean(a)
         standard_error = (statistics.stdev(a) ** 2 + statistics.stdev(b) ** 2) ** 0.5 / MIN_SEEDS**0.5
-        passes = gain > standard_error and walk_a <= walk_b
+        passes = _passes(a, b) and walk_a <= walk_b
         if passes:
             kept.append((statistics.mean(a), recipe))
         lines.append(
