@@ -192,7 +192,9 @@ def test_forged_time_stamps_never_discard_a_running_calibration(suit):
 
 
 def test_queries_read_status_and_only_an_explicit_request_recalibrates(suit):
-    bench = Bench(suit["model"], calibrate_min_interval_s=5.0)
+    # a limit longer than the test: every request after the one accepted is refused, however
+    # slowly a loaded machine sends them
+    bench = Bench(suit["model"], calibrate_min_interval_s=120.0)
     next_s = bench.calibrate(suit["messages"], suit["start_s"])
     discovery = list(bench.session.get("kneestream/k1/**", timeout=2.0))
     answered = sorted(str(r.ok.key_expr) for r in discovery if r.ok is not None)
@@ -206,21 +208,21 @@ def test_queries_read_status_and_only_an_explicit_request_recalibrates(suit):
     request = json.dumps({"v": 1, "request": "calibrate"})
     again = list(bench.session.get("kneestream/k1/calibrate", payload=request, timeout=2.0))
     flood_from = time.perf_counter()
-    stop = threading.Event()
+    flood_requests = 2000
 
-    def flood() -> None:  # 1,000 explicit requests a second for 2 s
-        for k in range(2000):
-            if stop.is_set():
-                break
+    def flood() -> None:  # 1,000 explicit requests a second for 2 s (or as fast as the machine allows)
+        for k in range(flood_requests):
             bench.session.get("kneestream/k1/calibrate?request=calibrate", handler=lambda reply: None)
             time.sleep(max(0.0, flood_from + (k + 1) / 1000 - time.perf_counter()))
 
     flooder = threading.Thread(target=flood)
     flooder.start()
     bench.stream([m for m in suit["messages"] if next_s + 0.5 <= m.t_s < next_s + 2.5])
-    stop.set()
     flooder.join()
-    time.sleep(0.5)  # the last queries' answers
+    deadline = time.monotonic() + 10.0  # the last queries' answers
+    while (bench.daemon.status("k1")["counters"].get("calibrate_refused_rate_limited", 0) < flood_requests + 1
+           and time.monotonic() < deadline):  # fmt: skip
+        time.sleep(0.05)
     counters = bench.counters()
     status = bench.close()
     assert answered == ["kneestream/k1/status"]  # the calibrate queryable answers no discovery
@@ -230,7 +232,7 @@ def test_queries_read_status_and_only_an_explicit_request_recalibrates(suit):
     assert asked[0].ok is not None and "restarting" in asked[0].ok.payload.to_bytes().decode()
     assert again[0].err is not None and "rate_limited" in again[0].err.payload.to_bytes().decode()
     assert status["counters"]["calibrations_requested"] == 1
-    assert status["counters"]["calibrate_refused_rate_limited"] >= 1500
+    assert status["counters"]["calibrate_refused_rate_limited"] == flood_requests + 1  # the flood and `again`
     assert status["counters"]["calibrate_refused_no_request"] == 1
     assert status["daemon"]["counters"]["calibrate_refused_wildcard"] == 1
     # Never silent: after the one request, calibrating (and refusals: the wearer walks) at 10 Hz.
