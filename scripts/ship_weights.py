@@ -120,7 +120,7 @@ def ship(args: argparse.Namespace) -> int:
         "size_bytes": weights_path.stat().st_size,
     }
     weights_path.with_suffix(".json").write_text(json.dumps(card, indent=2, ensure_ascii=False) + "\n")
-    print(f"{weights_path.relative_to(ROOT)} ({card['size_bytes']} bytes) and its card; no test person scored yet")
+    print(f"aepm/weights/{weights_path.name} ({card['size_bytes']} bytes) and its card; no test person scored yet")
     return 0
 
 
@@ -167,7 +167,7 @@ def evaluations(args: argparse.Namespace) -> int:
         print(f"ship_weights: {error}", file=sys.stderr)
         return 2
     card_path.write_text(json.dumps(card, indent=2, ensure_ascii=False) + "\n")
-    print(f"{card_path.relative_to(ROOT)}: evaluations added")
+    print(f"aepm/weights/{card_path.name}: evaluations added")
     return 0
 
 
