@@ -244,7 +244,8 @@ def rule(fold: int) -> str:
         if report.exists() and all(members):
             mean = statistics.mean(m["fold figure"] for m in members)  # type: ignore[index]
             figure = _figures(report)["fold figure"]
-            lines.append(f"Ensemble of seeds 0, 1{' with symmetry-10' if lever else ''}: {figure:.2f} against its members' {mean:.2f} "
+            served = " with symmetry-10" if lever else ""
+            lines.append(f"Ensemble of seeds 0, 1{served}: {figure:.2f} against its members' {mean:.2f} "
                          f"(gain {mean - figure:.2f}; ships if > 0.2 and the latency holds)")  # fmt: skip
     return "\n".join(lines)
 
