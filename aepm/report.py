@@ -31,9 +31,8 @@ def build_report(
     }  # fmt: skip
 
 
-# The three ways a knee error is put beside the paper's figures: our flexion RMSE, the RMSE over
-# the three Euler angles, and the measure of the paper's published code (``Scores``).
-# Only like is set beside like: the paper's figures are in its code's measure (the euler3 frame
+# What is put beside the paper's figures, like with like: the measure of its published code
+# (``Scores``). Only like is set beside like: the paper's figures are in its code's measure (the euler3 frame
 # RMS); our flexion RMSE, what a controller feels, is about sqrt(3) larger and has no paper figure.
 PAPER_COMPARISONS = (("euler3_frame_rms_deg", "euler3 frame RMS (the paper code's measure)"),)
 

@@ -17,7 +17,7 @@ from imu_pose.datasets import require_data_root
 
 def add_left_knee_bias_flags(parser: argparse.ArgumentParser, modes: tuple[str, ...] = MODES) -> None:
     parser.add_argument("--left-knee-bias", choices=modes, help="correct the estimate by the left knee (a lever)")
-    parser.add_argument("--bias-tau-s", type=float, default=10.0, help="its slow mean's time constant (s)")
+    parser.add_argument("--bias-tau-s", type=float, default=DEFAULT_BIAS_TAU_S, help="its time constant (s)")
 
 
 def left_knee_bias_of(args: argparse.Namespace) -> LeftKneeBias | None:
