@@ -138,7 +138,7 @@ def ensemble(recipes: list[str], folds: list[int], seeds: list[int], serving: li
             _score(LEVERS / "ensembles" / f"{recipe}-f{fold}-s{''.join(map(str, seeds))}", members, fold, serving)
 
 
-def _figures(report: Path) -> dict[str, float]:
+def lever_figures(report: Path) -> dict[str, float]:
     datasets = json.loads(report.read_text())["datasets"]
     figures = {f"{d} mean": e["mean_over_categories_deg"] for d, e in datasets.items()}
     figures.update({f"{d} walking": e["walking_deg"] for d, e in datasets.items() if "walking_deg" in e})
@@ -157,11 +157,12 @@ def table(folds: list[int]) -> str:
             for lever, (served, _) in [("", ("", [])), *((f"-{name}", SERVING[name]) for name in SERVING)]:
                 reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json"))
                 if reports:
-                    rows[f"{recipe}{lever}: {what}{', ' + served if served else ''}"] = [_figures(r) for r in reports]
+                    name = f"{recipe}{lever}: {what}{', ' + served if served else ''}"
+                    rows[name] = [lever_figures(r) for r in reports]
                 for report in sorted((ROOT / LEVERS / "ensembles").glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json")):
                     seeds = report.parent.name.rsplit("-s", 1)[1]
                     name = f"{recipe}{lever}, ensemble of seeds {', '.join(seeds)}"
-                    rows[f"{name}: {what}{', ' + served if served else ''}"] = [_figures(report)]
+                    rows[f"{name}: {what}{', ' + served if served else ''}"] = [lever_figures(report)]
         if not rows:
             continue
         columns = sorted({c for runs in rows.values() for figures in runs for c in figures} - {"fold figure"})
@@ -188,7 +189,7 @@ MIN_SEEDS = 3
 
 def _seed_figures(recipe: str, fold: int, lever: str = "") -> dict[int, dict[str, float]]:
     reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json"))
-    return {int(r.parent.name.rsplit("-s", 1)[1]): _figures(r) for r in reports}
+    return {int(r.parent.name.rsplit("-s", 1)[1]): lever_figures(r) for r in reports}
 
 
 def _passes(a: list[float], b: list[float]) -> bool:
@@ -243,7 +244,7 @@ def rule(fold: int) -> str:
         members = [_seed_figures(chosen, fold, lever).get(s) for s in (0, 1)]
         if report.exists() and all(members):
             mean = statistics.mean(m["fold figure"] for m in members)  # type: ignore[index]
-            figure = _figures(report)["fold figure"]
+            figure = lever_figures(report)["fold figure"]
             served = " with symmetry-10" if lever else ""
             lines.append(f"Ensemble of seeds 0, 1{served}: {figure:.2f} against its members' {mean:.2f} "
                          f"(gain {mean - figure:.2f}; ships if > 0.2 and the latency holds)")  # fmt: skip

@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 
 import torch
+from fold_levers import lever_figures  # scripts/, beside this one
 
 from aepm.ensemble import save_ensemble
 from aepm.weights import WEIGHTS_DIR, sha256
@@ -34,7 +35,6 @@ from aepm.weights import WEIGHTS_DIR, sha256
 ROOT = Path(__file__).resolve().parents[1]
 LEVERS_PAGE = ROOT / "docs" / "results" / "levers.md"
 RULE_HEADING = "## The shipping rule"
-FOLD_FIGURE_DATASETS = ("h36m", "cmu_bvh", "cmu_amc")  # as scripts/fold_levers.py
 
 
 def _member(run_dir: Path) -> dict:
@@ -67,13 +67,10 @@ def shipping_rule() -> str:
 
 
 def fold_figures(reports: list[Path]) -> dict:
-    """The recipe's fold figure over its lever runs (mean and spread over seeds), and each run's."""
-    runs = {}
-    for report in reports:
-        datasets = json.loads(report.read_text())["datasets"]
-        means = {d: datasets[d]["mean_over_categories_deg"] for d in FOLD_FIGURE_DATASETS}
-        runs[report.as_posix()] = {"fold_figure_deg": statistics.mean(means.values()), **means}
-    values = [r["fold_figure_deg"] for r in runs.values()]
+    """The recipe's fold figure over its lever runs (mean and spread over seeds), and each run's:
+    the figures of scripts/fold_levers.py's table."""
+    runs = {report.as_posix(): lever_figures(report) for report in reports}
+    values = [r["fold figure"] for r in runs.values()]
     return {
         "fold_figure_deg": statistics.mean(values) if values else None,
         "spread_deg": statistics.stdev(values) if len(values) > 1 else None,
