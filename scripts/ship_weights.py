@@ -121,9 +121,13 @@ def ship(args: argparse.Namespace) -> int:
     return 0
 
 
-def _of_shipped(report: dict, weights_path: Path, what: str) -> dict:
+def _of_shipped(report: dict, weights_path: Path, what: str, model_alone: bool = False) -> dict:
+    """``report`` if it scored ``weights_path``; ``model_alone``: and without the left-knee correction
+    (the figures tests/test_shipped_weights.py recomputes from the model alone)."""
     if report["weights"]["sha256"] != sha256(weights_path):
         raise ValueError(f"{what} was made with other weights than {weights_path.name}")
+    if model_alone and report.get("left_knee_bias") is not None:
+        raise ValueError(f"{what} was made with the left-knee correction: evaluate with --left-knee-bias none")
     return report
 
 
@@ -133,10 +137,10 @@ def evaluations(args: argparse.Namespace) -> int:
     card = json.loads(card_path.read_text())
     preset, flag = card["preset"], f"--weights aepm/weights/{args.name}.pt "
     try:
-        angles = _of_shipped(json.loads(args.angles.read_text()), weights_path, str(args.angles))
+        angles = _of_shipped(json.loads(args.angles.read_text()), weights_path, str(args.angles), model_alone=True)
         card["evaluation"] = {
             "command": f"kneestream evaluate ../shared/data/h36m/S5 --format h36m --sensors {preset} {flag}"
-            "--report REPORT.json",
+            "--left-knee-bias none --report REPORT.json",
             "overall": angles["overall"],
             "categories": angles["categories"],
         }
@@ -153,10 +157,11 @@ def evaluations(args: argparse.Namespace) -> int:
                 "groups": targets,
             }
         if args.cmu:
-            reports = [_of_shipped(json.loads(p.read_text()), weights_path, str(p)) for p in args.cmu]
+            reports = [_of_shipped(json.loads(p.read_text()), weights_path, str(p), model_alone=True) for p in args.cmu]
             card["cmu_evaluation"] = {
                 "command": "kneestream evaluate ../shared/data/cmu_bvh/03_01.bvh.gz 03_02.bvh.gz 06_01.bvh.gz --format "
-                f"bvh --sensors {preset} {flag}[--input imu --noise mems --seed 0] --report REPORT.json",
+                f"bvh --sensors {preset} {flag}--left-knee-bias none [--input imu --noise mems --seed 0] "
+                "--report REPORT.json",
                 "angles": {Path(k).name: v for k, v in reports[0]["files"].items()},
                 "imu": {Path(k).name: v for k, v in reports[1]["files"].items()},
             }
