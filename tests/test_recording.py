@@ -80,7 +80,10 @@ def test_a_recording_holds_every_message_on_its_channel_with_its_schema(recorded
 
 def test_the_recorded_input_rerun_offline_gives_the_live_estimates(recorded):
     session = read_session(recorded["path"])
-    estimates = rerun(session, "full", recorded["model"], recorded["thigh"], recorded["calibrations"])
+    # the correction the daemon served (the shipped calibration's), from its recorded status
+    bias = session.status["left_knee_bias"]
+    estimates = rerun(session, "full", recorded["model"], recorded["thigh"], recorded["calibrations"],
+                      left_knee_bias=None if bias is None else LeftKneeBias(bias["mode"], bias["tau_s"]))  # fmt: skip
     live = [e for e in recorded["live"] if e.status in ("ok", "degraded")]
     compared = against_live(estimates, live)
     assert compared["compared"] == len(live) > 100 and compared["live_without_rerun"] == 0
