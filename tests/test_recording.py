@@ -49,11 +49,15 @@ def recorded(data_root, tmp_path_factory):
     time.sleep(1.2)  # a status answer before the suit starts
     bench.send(messages)
     time.sleep(1.2)  # and one after its last estimate
+    # the daemon goes on publishing its no_input heartbeat: what the listener had seen when the
+    # recorder closed bounds what the file must hold from below, what it saw by the end from above
+    seen_before_close = len(bench.estimates)
     recorder.close()
     unwritable.close()
     status = bench.close()
     (path,) = recorder.paths(DEVICE)
-    return {"path": path, "messages": messages, "live": bench.estimates, "status": status, "model": model,
+    return {"path": path, "messages": messages, "live": bench.estimates, "seen_before_close": seen_before_close,
+            "status": status, "model": model,
             "thigh": thigh, "calibrations": calibrations, "unwritable": unwritable}  # fmt: skip
 
 
@@ -67,7 +71,12 @@ def test_a_recording_holds_every_message_on_its_channel_with_its_schema(recorded
     truth = [m for m in messages if m.schema_name == "kneestream.Truth/1"]
     assert len(truth) == sum("/truth/" in m.key for m in sent)
     estimates = [m for m in messages if m.schema_name == "kneestream.KneeEstimate/1"]
-    assert len(estimates) == len(recorded["live"])  # every one the daemon published, as a listener saw
+    # every one the daemon published while it recorded, as a listener saw them, in order
+    assert recorded["seen_before_close"] <= len(estimates) <= len(recorded["live"])
+    live = [(e.t, e.status, e.angle_deg) for e in recorded["live"][: len(estimates)]]
+    assert [(json.loads(m.payload)["t"], json.loads(m.payload)["status"], json.loads(m.payload)["angle_deg"])
+            for m in estimates] == live  # fmt: skip
+    assert {e.status for e in recorded["live"][len(estimates) :]} <= {"no_input"}  # only the heartbeat after
     events = [json.loads(m.payload)["event"] for m in messages if m.schema_name == "kneestream.CalibrationEvent/1"]
     assert events == ["started", "calibrated"]
     statuses = [json.loads(m.payload) for m in messages if m.schema_name == "kneestream.Status/1"]
