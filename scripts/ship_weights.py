@@ -38,9 +38,14 @@ RULE_HEADING = "## The shipping rule"
 
 
 def _member(run_dir: Path) -> dict:
-    """One run's record: its flags, seed, schedule, wall time and validation figure."""
-    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
-    settings, state = checkpoint["settings"], checkpoint["state"]
+    """One run's record: its flags, seed, schedule, wall time and validation figure, from its
+    checkpoint while it has one, else from the summary a finished run keeps in its place."""
+    if (run_dir / "checkpoint.pt").exists():
+        record = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+        settings, state = record["settings"], record["state"]
+    else:
+        record = json.loads((run_dir / "summary.json").read_text())
+        settings, state = record["settings"], record
     flags = {k: v for k, v in settings.items() if k not in ("data_root", "threads", "max_minutes")}
     metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     return {
