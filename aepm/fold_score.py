@@ -9,16 +9,33 @@ tables do: a dataset's figure is the mean over its categories of the mean RMSE o
 
 import json
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from aepm.evaluate import estimate_track
-from aepm.left_knee_bias import LeftKneeBias, corrected_right_deg
+from aepm.left_knee_bias import LeftKneeBias, corrected_right_deg, fit_range
 from aepm.model import AEPM
-from aepm.splits import person_fold_files
+from aepm.splits import person_fold_files, split_files
 from aepm.windows import track_from_file
+
+
+def range_fitted(model: AEPM, preset: str, data_root: str | Path, datasets: tuple[str, ...],
+                 bias: LeftKneeBias) -> LeftKneeBias:  # fmt: skip
+    """``bias`` with the range map fitted on the calibration split's recordings (people a fold
+    model never trained on, as a shipped model never does), from their joint angles."""
+    corrected, truth = [], []
+    for file in split_files(data_root, "calibration", datasets):
+        track = track_from_file(file, preset)
+        if len(track.tokens) >= model.config.n_frames:
+            with torch.no_grad():
+                estimate = estimate_track(model, track, preset)
+            corrected.append(corrected_right_deg(model, track, preset, estimate.mean_deg, bias))
+            truth.append(estimate.truth_deg)
+    slope, offset = fit_range(corrected, truth)
+    return replace(bias, range_slope=slope, range_offset_deg=offset)
 
 
 def fold_errors_deg(
@@ -29,12 +46,21 @@ def fold_errors_deg(
     datasets: tuple[str, ...],
     left_knee_bias: LeftKneeBias | None = None,
     first_frame: int = 0,
+    fit_range_on_calibration: bool = False,
 ) -> dict[str, dict[str, list[float]]]:
     """Per dataset and category, the flexion RMSE (deg) of each of fold ``fold``'s recordings; with
     several models (an ensemble) their mean estimates are averaged; with ``left_knee_bias`` each
-    model's estimate is corrected by the wearer's left knee (aepm/left_knee_bias.py). Frames before
-    ``first_frame`` (and before the longest context's first) are not scored: models of different
-    context compare on the same frames (a short CMU walk loses a third of its frames to 57)."""
+    model's estimate is corrected by the wearer's left knee (aepm/left_knee_bias.py), and with
+    ``fit_range_on_calibration`` mapped by each model's range fitted on the calibration people.
+    Frames before ``first_frame`` (and before the longest context's first) are not scored: models
+    of different context compare on the same frames (a short CMU walk loses a third of its frames
+    to 57)."""
+    if fit_range_on_calibration and left_knee_bias is None:
+        raise ValueError("the range map is fitted on the left-knee corrected estimate: give a left-knee bias")
+    biases = [
+        range_fitted(m, preset, data_root, datasets, left_knee_bias) if fit_range_on_calibration else left_knee_bias
+        for m in models
+    ]
     errors: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for file in person_fold_files(data_root, fold, datasets):
         track = track_from_file(file, preset)
@@ -46,8 +72,8 @@ def fold_errors_deg(
             estimates = [(m, estimate_track(m, track, preset), first - m.config.n_frames) for m in models]
         truth = estimates[0][1].truth_deg[estimates[0][2] :]
         means = [
-            e.mean_deg if left_knee_bias is None else corrected_right_deg(m, track, preset, e.mean_deg, left_knee_bias)
-            for m, e, _ in estimates
+            e.mean_deg if bias is None else corrected_right_deg(m, track, preset, e.mean_deg, bias)
+            for (m, e, _), bias in zip(estimates, biases, strict=True)
         ]
         error = np.mean([mean[skip:] for mean, (_, _, skip) in zip(means, estimates, strict=True)], axis=0) - truth
         errors[file.dataset][file.category].append(float(np.sqrt(np.mean(error**2))))

@@ -19,6 +19,12 @@ to its start instead, the first seconds' correction was the knees' instantaneous
 a gait cycle apart in a walk: on the short CMU walks of fold 0 that made the point model's error
 10.7 deg into 17.6, where starting from zero takes it to 10.3 (docs/results/levers.md). No
 estimate uses a future frame.
+
+Past the bias, the estimate's range: on people it never saw, the model's corrected estimate is
+related to the truth by a slope under one (it overshoots the large angles of the people it trained
+on and never quite straightens). ``range_slope`` and ``range_offset_deg`` map the corrected mean
+linearly, fitted by least squares on held-out people (:func:`fit_range`: the calibration split,
+as the variance is), the same map for every wearer; identity unless fitted.
 """
 
 from dataclasses import dataclass, replace
@@ -39,12 +45,30 @@ MODES = ("symmetry", "mirror")
 class LeftKneeBias:
     mode: str  # one of MODES
     tau_s: float
+    range_slope: float = 1.0  # corrected mean -> range_slope · mean + range_offset_deg
+    range_offset_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"left-knee bias mode {self.mode!r}: choose {', '.join(MODES)}")
         if not self.tau_s > 0:
             raise ValueError(f"left-knee bias tau {self.tau_s} s: must be > 0")
+        if not 0.5 <= self.range_slope <= 2.0 or not abs(self.range_offset_deg) <= 30.0:
+            raise ValueError(f"left-knee range map {self.range_slope} · mean + {self.range_offset_deg} deg: "
+                             "implausible (slope 0.5-2, offset within 30 deg)")  # fmt: skip
+
+    def mapped_deg(self, corrected_deg: np.ndarray | float) -> np.ndarray | float:
+        """The corrected mean through the range map."""
+        return self.range_slope * corrected_deg + self.range_offset_deg
+
+
+def fit_range(corrected_deg: list[np.ndarray], truth_deg: list[np.ndarray]) -> tuple[float, float]:
+    """(slope, offset_deg) of truth ≈ slope · corrected + offset by least squares over held-out
+    recordings (each a (F',) pair), every recording weighing alike, as the variance fit weighs them."""
+    x, y = np.concatenate(corrected_deg), np.concatenate(truth_deg)
+    w = np.concatenate([np.full(len(c), 1.0 / len(c)) for c in corrected_deg])
+    slope, offset = np.polyfit(x, y, 1, w=np.sqrt(w))  # polyfit weighs the residuals, not their squares
+    return float(slope), float(offset)
 
 
 def causal_mean(x: np.ndarray, tau_s: float, rate_hz: float = MODEL_RATE_HZ) -> np.ndarray:
@@ -72,14 +96,14 @@ def corrected_right_deg(
     model: AEPM | AEPMEnsemble, track: TokenTrack, preset: str, right_mean_deg: np.ndarray, bias: LeftKneeBias
 ) -> np.ndarray:
     """(F',) the right knee's mean estimate (frames ``n_frames - 1`` on, as estimate_track) less
-    the slow part of the left knee's error."""
+    the slow part of the left knee's error, through the range map."""
     first = model.config.n_frames - 1
     left_measured = left_knee_flexion_deg(track, preset)[first:]
     if bias.mode == "mirror":
         reference_error = estimate_track(model, mirrored(track, preset), preset).mean_deg - left_measured
     else:
         reference_error = right_mean_deg - left_measured
-    return right_mean_deg - causal_mean(reference_error, bias.tau_s)
+    return bias.mapped_deg(right_mean_deg - causal_mean(reference_error, bias.tau_s))
 
 
 def with_left_knee_bias(
@@ -97,14 +121,17 @@ class StreamingSymmetry:
     where the model gives no estimate (a silent sensor), it waits rather than decays, since the
     bias it holds is the wearer's, not the moment's."""
 
-    def __init__(self, preset: str, tau_s: float, rate_hz: float = MODEL_RATE_HZ) -> None:
+    def __init__(self, preset: str, bias: LeftKneeBias, rate_hz: float = MODEL_RATE_HZ) -> None:
+        if bias.mode != "symmetry":
+            raise ValueError(f"the left-knee bias {bias.mode!r} is scored offline only: the service streams symmetry")
         self.preset = preset
+        self.bias = bias
         self.left = left_knee_token_index(preset)
-        self.alpha = 1.0 - np.exp(-1.0 / (tau_s * rate_hz))
+        self.alpha = 1.0 - np.exp(-1.0 / (bias.tau_s * rate_hz))
         self.bias_deg = 0.0  # the slow mean of (right estimate - measured left knee), from none
 
     def update(self, right_mean_deg: float, frame_tokens: np.ndarray) -> float:
         """The corrected right-knee mean for one frame, from its (T, C) tokens (the window's last)."""
         left_deg = float(flexion_from_knee_token(frame_tokens[self.left][None], self.preset)[0])
         self.bias_deg += self.alpha * (right_mean_deg - left_deg - self.bias_deg)
-        return right_mean_deg - self.bias_deg
+        return float(self.bias.mapped_deg(right_mean_deg - self.bias_deg))

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from aepm.ensemble import AEPMEnsemble
-from aepm.left_knee_bias import StreamingSymmetry
+from aepm.left_knee_bias import LeftKneeBias, StreamingSymmetry
 from aepm.model import AEPM, AEPMConfig
 from aepm.serving import serving_estimator
 from imu_pose.presets import PRESETS
@@ -59,7 +59,7 @@ def stream_cost_ms(options: dict, members: int, devices: int, frames: int) -> tu
 
 def symmetry_cost_ms(devices: int, frames: int) -> tuple[float, float]:
     """The symmetry correction's updates of one frame of ``devices`` devices."""
-    corrections = [StreamingSymmetry("full", 10.0) for _ in range(devices)]
+    corrections = [StreamingSymmetry("full", LeftKneeBias("symmetry", 10.0)) for _ in range(devices)]
     tokens = np.random.default_rng(0).normal(0, 0.3, (frames, FULL.n_tokens, 3)).astype(np.float32)
     times = []
     for frame in tokens:

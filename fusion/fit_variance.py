@@ -13,13 +13,13 @@ first; the fused output is fitted on the filter run with the calibrated sources.
 weighs alike, as in the evaluation's averages.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from aepm.evaluate import estimate_track
-from aepm.left_knee_bias import LeftKneeBias, with_left_knee_bias
+from aepm.left_knee_bias import LeftKneeBias, fit_range, with_left_knee_bias
 from aepm.model import AEPM
 from aepm.splits import split_files
 from aepm.train import ALL_DATASETS
@@ -85,6 +85,19 @@ def held_out_series(
         estimate = with_left_knee_bias(model, track, preset, estimate, left_knee_bias)
     return HeldOutSeries(source, input, split, estimate.truth_deg, aepm_series(estimate),
                          thigh_series(thigh, track, model.config.n_frames))  # fmt: skip
+
+
+def with_fitted_range(
+    series: list[HeldOutSeries], bias: LeftKneeBias, split: str = "calibration"
+) -> tuple[list[HeldOutSeries], LeftKneeBias]:
+    """The range map of AEPM's corrected mean fitted on ``split``'s series (the shipped model's
+    own held-out people, both inputs), ``bias`` with it, and every series' AEPM mean through it:
+    the variances are then fitted to the errors of the estimate the service will publish."""
+    fitted = [s for s in series if s.split == split]
+    slope, offset = fit_range([s.aepm.mean_deg for s in fitted], [s.truth_deg for s in fitted])
+    ranged = replace(bias, range_slope=slope, range_offset_deg=offset)
+    mapped = [replace(s, aepm=replace(s.aepm, mean_deg=ranged.mapped_deg(s.aepm.mean_deg))) for s in series]
+    return mapped, ranged
 
 
 def _pooled(series: list[HeldOutSeries], source: str) -> tuple[np.ndarray, np.ndarray]:

@@ -54,6 +54,10 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
 SERVING: dict[str, tuple[str, list[str]]] = {
     "symmetry-10": ("left knee as the bias reference, symmetry, tau 10 s", ["--left-knee-bias", "symmetry"]),
     "mirror-10": ("left knee as the bias reference, mirrored model, tau 10 s", ["--left-knee-bias", "mirror"]),
+    "symmetry-10-range": (
+        "symmetry, tau 10 s, then the range map fitted on the calibration people",
+        ["--left-knee-bias", "symmetry", "--fit-range"],
+    ),
     # Not a lever: the same model scored on the frames the gait-cycle model scores (its 57-frame
     # window leaves out the first 56 of every file), so that the two compare on the same frames.
     "from-56": ("scored from frame 56 on, as gait-cycle is", ["--first-frame", "56"]),

@@ -8,6 +8,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -188,7 +189,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if thigh:
         report["thigh_weights"] = {"path": str(thigh_path), "sha256": sha256(thigh_path)}
     report["variance"] = {"calibration": None if calibration_path is None else str(calibration_path)}
-    report["left_knee_bias"] = None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s}
+    report["left_knee_bias"] = None if bias is None else asdict(bias)
     if nis:
         report["mean_nis"] = float(np.mean(nis))
     write_report(report, args.report)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from aepm.train import DEFAULT_DATASETS, parse_datasets
 from aepm.weights import default_weights, load_model, sha256
-from fusion.fit_variance import collect_held_out, fit_from_series
+from fusion.fit_variance import collect_held_out, fit_from_series, with_fitted_range
 from fusion.thigh_training import ThighTrainSettings, load_thigh, train_thigh
 from fusion.variance import save_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
@@ -46,11 +46,15 @@ def _fit_variance(args: argparse.Namespace) -> int:
     if args.fold_weights:
         models["fold"] = (load_model(args.fold_weights[0]), load_thigh(args.fold_weights[1]))
     bias = left_knee_bias_of(args)
+    if args.fit_range and bias is None:
+        raise ValueError("--fit-range maps the left-knee corrected estimate: give --left-knee-bias symmetry too")
     held_out = [
         series
         for split, (model, thigh) in models.items()
         for series in collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split, bias)
     ]
+    if args.fit_range:
+        held_out, bias = with_fitted_range(held_out, bias, args.split)
     calibrations, figures = fit_from_series(held_out)
     calibrations = replace(calibrations, left_knee_bias=bias)  # the correction the fit saw, on the file
     out = args.out or default_calibrations(args.sensors)
@@ -59,6 +63,7 @@ def _fit_variance(args: argparse.Namespace) -> int:
                    f"--seed {args.seed}" + (f" --weights {args.weights}" if args.weights else "")
                    + (f" --fold-weights {' '.join(map(str, args.fold_weights))}" if args.fold_weights else "")
                    + (f" --left-knee-bias {bias.mode} --bias-tau-s {bias.tau_s:g}" if bias else "")
+                   + (" --fit-range" if args.fit_range else "")
                    + (f" --out {out}" if args.out else ""),
         "split": args.split, "inputs": ["angles", "imu"],
         "aepm_weights": {"path": Path(aepm_path).name, "sha256": sha256(aepm_path)},
@@ -127,5 +132,6 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
         help="fold models (trained with --hold-out-fold): their errors on the fold split join the fit",
     )  # fmt: skip
     add_left_knee_bias_flags(fit, modes=("symmetry",))
+    fit.add_argument("--fit-range", action="store_true", help="fit the corrected estimate's range map there too")
     fit.add_argument("--out", type=Path, help="default: fusion/weights/variance-<sensors>.json")
     fit.set_defaults(run=_fit_variance)

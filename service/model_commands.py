@@ -45,11 +45,13 @@ def _fold_score(args: argparse.Namespace) -> int:
     models = [load_model(path) for path in args.weights]
     bias = left_knee_bias_of(args)
     root = require_data_root(args.data)
-    errors = fold_errors_deg(models, args.sensors, root, args.fold, datasets, bias, args.first_frame)
+    if args.fit_range and bias is None:
+        raise ValueError("--fit-range maps the left-knee corrected estimate: give --left-knee-bias too")
+    errors = fold_errors_deg(models, args.sensors, root, args.fold, datasets, bias, args.first_frame, args.fit_range)
     summary = summarise(errors)
     write_report(summary, args.report, fold=args.fold, sensors=args.sensors,
                  left_knee_bias=None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s},
-                 first_frame=args.first_frame,
+                 range_fitted_on_calibration=args.fit_range, first_frame=args.first_frame,
                  weights=[{"file": p.name, "sha256": sha256(p)} for p in args.weights])  # fmt: skip
     for dataset, entry in summary.items():
         extra = "".join(f", {k[:-4]} {v:.2f}" for k, v in entry.items() if k in ("walking_deg", "running_deg"))
@@ -72,6 +74,11 @@ def add_model_commands(commands: argparse._SubParsersAction) -> None:
     score.add_argument("--datasets", help="as for train (default: all but hdm05)")
     score.add_argument("--report", type=Path, required=True, help="OUT.json")
     add_left_knee_bias_flags(score)
+    score.add_argument(
+        "--fit-range",
+        action="store_true",
+        help="map the corrected estimate by each model's range fitted on the calibration people",
+    )
     score.add_argument("--first-frame", type=int, default=0,
                        help="score from this frame on (0-based; 56: as a 57-frame context model)")  # fmt: skip
     score.set_defaults(run=_fold_score)

@@ -110,9 +110,7 @@ class DevicePipeline:
         )  # fmt: skip
         self.estimator = estimator or serving_estimator(model)
         bias = settings.left_knee_bias
-        if bias is not None and bias.mode != "symmetry":
-            raise ValueError(f"the left-knee bias {bias.mode!r} is scored offline only: the service streams symmetry")
-        self.symmetry = StreamingSymmetry(settings.preset, bias.tau_s) if bias is not None else None
+        self.symmetry = StreamingSymmetry(settings.preset, bias) if bias is not None else None
         self.thigh = thigh
         sources = ("aepm", "thigh") if thigh else ("aepm",)
         self.fusion = CalibratedFusion(FusionSettings(sources=sources), calibrations)

@@ -4,6 +4,7 @@ replayed as a live suit, scored through the daemon's pipeline against a truth, o
 import argparse
 import json
 import math
+from dataclasses import asdict
 from pathlib import Path
 
 from aepm.report import build_report, write_report
@@ -60,7 +61,7 @@ def evaluate_suit(args: argparse.Namespace) -> int:
     report["thigh_weights"] = {"path": str(thigh_path), "sha256": sha256(thigh_path)}
     report["variance"] = {"calibration": None if calibration_path is None else str(calibration_path)}
     report["frames"] = frames
-    report["left_knee_bias"] = None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s}
+    report["left_knee_bias"] = None if bias is None else asdict(bias)
     report["calibration"] = {
         "protocol": recording.suit.calibration, "refused": run.refusals,
         "facing_deg": None if front is None or front.calibration is None else

@@ -11,6 +11,7 @@ from aepm.left_knee_bias import (
     StreamingSymmetry,
     causal_mean,
     corrected_right_deg,
+    fit_range,
     left_knee_flexion_deg,
     mirrored,
 )
@@ -71,10 +72,29 @@ def test_the_streaming_symmetry_is_the_offline_one_frame_by_frame():
     track, first = _track_with_knees(right, left), model.config.n_frames - 1
     estimate = right[first:] * 0.8 + 9.0  # a compressed range, as on new people
     offline = corrected_right_deg(model, track, "full", estimate, LeftKneeBias("symmetry", 3.0))
-    stream = StreamingSymmetry("full", 3.0)
+    stream = StreamingSymmetry("full", LeftKneeBias("symmetry", 3.0))
     live = [stream.update(float(e), track.tokens[first + k]) for k, e in enumerate(estimate)]
     np.testing.assert_allclose(live, offline, atol=1e-4)
     assert np.abs(offline - estimate).max() > 3.0
+    # with a range map the two still agree, and it is the map of the plain correction
+    ranged = LeftKneeBias("symmetry", 3.0, range_slope=0.9, range_offset_deg=2.0)
+    offline_ranged = corrected_right_deg(model, track, "full", estimate, ranged)
+    stream = StreamingSymmetry("full", ranged)
+    live = [stream.update(float(e), track.tokens[first + k]) for k, e in enumerate(estimate)]
+    np.testing.assert_allclose(live, offline_ranged, atol=1e-4)
+    np.testing.assert_allclose(offline_ranged, 0.9 * offline + 2.0, atol=1e-9)
+
+
+def test_the_range_fit_finds_the_map_and_weighs_every_recording_alike():
+    rng = np.random.default_rng(0)
+    corrected = [rng.uniform(0, 90, 2000), rng.uniform(0, 90, 200)]
+    truth = [0.9 * c + 2.0 for c in corrected]
+    assert fit_range(corrected, truth) == pytest.approx((0.9, 2.0), abs=1e-9)
+    # a short recording off the line pulls the fit as hard as the long one on it
+    truth[1] = corrected[1] + 10.0
+    slope, offset = fit_range(corrected, truth)
+    long_only, _ = fit_range(corrected[:1], truth[:1])
+    assert long_only == pytest.approx(0.9) and 0.93 < slope < 0.98 and offset > 4.0
 
 
 def test_on_a_symmetric_body_the_mirrored_pass_sees_the_right_estimates_error():
@@ -95,6 +115,10 @@ def test_a_bias_setting_outside_its_range_is_refused():
         LeftKneeBias("median", 10.0)
     with pytest.raises(ValueError, match="must be > 0"):
         LeftKneeBias("mirror", 0.0)
+    with pytest.raises(ValueError, match="implausible"):
+        LeftKneeBias("symmetry", 10.0, range_slope=0.1)
+    with pytest.raises(ValueError, match="implausible"):
+        LeftKneeBias("symmetry", 10.0, range_offset_deg=45.0)
 
 
 def test_the_variance_is_fitted_on_the_corrected_series_the_service_publishes():
@@ -118,3 +142,18 @@ def test_the_variance_is_fitted_on_the_corrected_series_the_service_publishes():
     # the spread is the model's own, and the thigh estimator is not corrected
     np.testing.assert_allclose(corrected.aepm.var_deg2, raw.aepm.var_deg2, rtol=1e-6)
     np.testing.assert_array_equal(corrected.thigh.mean_deg, raw.thigh.mean_deg)
+
+    # a fitted range: fitted on the calibration series only, mapping every series' AEPM mean
+    from fusion.fit_variance import with_fitted_range
+
+    calibration = replace(corrected, truth_deg=0.9 * corrected.aepm.mean_deg + 2.0)  # (an untrained model's
+    fold = replace(corrected, split="fold", truth_deg=corrected.truth_deg + 50.0)  # own would be implausible)
+    mapped, ranged = with_fitted_range([calibration, fold], bias)
+    assert (ranged.range_slope, ranged.range_offset_deg) == pytest.approx((0.9, 2.0))
+    assert (ranged.mode, ranged.tau_s) == (bias.mode, bias.tau_s)
+    for before, after in zip([calibration, fold], mapped, strict=True):
+        np.testing.assert_allclose(after.aepm.mean_deg, 0.9 * before.aepm.mean_deg + 2.0, atol=1e-6)
+        np.testing.assert_array_equal(after.aepm.var_deg2, before.aepm.var_deg2)
+    # and the corrected estimate with the fitted bias is the mapped series
+    np.testing.assert_allclose(corrected_right_deg(model, track, "full", raw.aepm.mean_deg, ranged),
+                               mapped[0].aepm.mean_deg, atol=1e-5)  # fmt: skip
