@@ -237,12 +237,17 @@ def rule(fold: int) -> str:
         )
     chosen = min(kept)[1] if kept else BASE_RECIPE
     lines.append(f"Recipe: {chosen}" + (f" (not final: {', '.join(undecided)} undecided)." if undecided else "."))
-    plain, corrected = _seed_figures(chosen, fold), _seed_figures(chosen, fold, "-symmetry-10")
-    if len(plain) >= MIN_SEEDS and set(plain) <= set(corrected):
-        lowered = all(corrected[s]["fold figure"] < plain[s]["fold figure"] for s in plain)
-        figure = "fold figure"
-        changes = ", ".join(f"{plain[k][figure]:.2f} -> {corrected[k][figure]:.2f}" for k in sorted(plain))
-        lines.append(f"Serving lever symmetry-10 on its seeds: {changes}: " + ("kept" if lowered else "not kept"))
+    # Each serving lever against what it is served on: the symmetry on the plain models, the range
+    # map on the symmetry (it maps the symmetry's corrected estimate).
+    for lever, on in (("symmetry-10", ""), ("symmetry-10-range", "-symmetry-10")):
+        plain, served = _seed_figures(chosen, fold, on), _seed_figures(chosen, fold, f"-{lever}")
+        if len(plain) >= MIN_SEEDS and set(plain) <= set(served):
+            lowered = all(served[s]["fold figure"] < plain[s]["fold figure"] for s in plain)
+            figure = "fold figure"
+            changes = ", ".join(f"{plain[k][figure]:.2f} -> {served[k][figure]:.2f}" for k in sorted(plain))
+            against = f" (against {on[1:]})" if on else ""
+            lines.append(f"Serving lever {lever} on its seeds{against}: {changes}: "
+                         + ("kept" if lowered else "not kept"))  # fmt: skip
     for lever in ("", "-symmetry-10"):
         report = ROOT / LEVERS / "ensembles" / f"{chosen}-f{fold}-s01" / f"fold-score{lever}.json"
         members = [_seed_figures(chosen, fold, lever).get(s) for s in (0, 1)]
