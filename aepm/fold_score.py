@@ -32,7 +32,7 @@ def range_fitted(model: AEPM, preset: str, data_root: str | Path, datasets: tupl
         if len(track.tokens) >= model.config.n_frames:
             with torch.no_grad():
                 estimate = estimate_track(model, track, preset)
-            corrected.append(corrected_right_deg(model, track, preset, estimate.mean_deg, bias))
+            corrected.append(corrected_right_deg(model, track, preset, bias.centre_deg(estimate), bias))
             truth.append(estimate.truth_deg)
     slope, offset = fit_range(corrected, truth)
     return replace(bias, range_slope=slope, range_offset_deg=offset)
@@ -72,7 +72,7 @@ def fold_errors_deg(
             estimates = [(m, estimate_track(m, track, preset), first - m.config.n_frames) for m in models]
         truth = estimates[0][1].truth_deg[estimates[0][2] :]
         means = [
-            e.mean_deg if bias is None else corrected_right_deg(m, track, preset, e.mean_deg, bias)
+            e.mean_deg if bias is None else corrected_right_deg(m, track, preset, bias.centre_deg(e), bias)
             for (m, e, _), bias in zip(estimates, biases, strict=True)
         ]
         error = np.mean([mean[skip:] for mean, (_, _, skip) in zip(means, estimates, strict=True)], axis=0) - truth

@@ -20,6 +20,11 @@ a gait cycle apart in a walk: on the short CMU walks of fold 0 that made the poi
 10.7 deg into 17.6, where starting from zero takes it to 10.3 (docs/results/levers.md). No
 estimate uses a future frame.
 
+The correction starts from a centre of the model's samples: their ``mean`` (the flexion of the
+mean knee token, what the model is trained to be near), or their ``median`` (of the samples'
+flexions). Near a straight or a deeply bent knee the samples spread one way only, and their mean
+is pulled toward mid-range where their median is not (fold 0: docs/results/levers.md).
+
 Past the bias, the estimate's range: on people it never saw, the model's corrected estimate is
 related to the truth by a slope under one (it overshoots the large angles of the people it trained
 on and never quite straightens). ``range_slope`` and ``range_offset_deg`` map the corrected mean
@@ -39,6 +44,7 @@ from aepm.model import AEPM
 from aepm.windows import MODEL_RATE_HZ, TokenTrack, flexion_from_knee_token, knee_index
 
 MODES = ("symmetry", "mirror")
+CENTRES = ("mean", "median")
 
 
 @dataclass(frozen=True)
@@ -47,10 +53,13 @@ class LeftKneeBias:
     tau_s: float
     range_slope: float = 1.0  # corrected mean -> range_slope · mean + range_offset_deg
     range_offset_deg: float = 0.0
+    centre: str = "mean"  # one of CENTRES: the samples' centre the correction starts from
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"left-knee bias mode {self.mode!r}: choose {', '.join(MODES)}")
+        if self.centre not in CENTRES:
+            raise ValueError(f"left-knee bias centre {self.centre!r}: choose {', '.join(CENTRES)}")
         if not self.tau_s > 0:
             raise ValueError(f"left-knee bias tau {self.tau_s} s: must be > 0")
         if not 0.5 <= self.range_slope <= 2.0 or not abs(self.range_offset_deg) <= 30.0:
@@ -60,6 +69,10 @@ class LeftKneeBias:
     def mapped_deg(self, corrected_deg: np.ndarray | float) -> np.ndarray | float:
         """The corrected mean through the range map."""
         return self.range_slope * corrected_deg + self.range_offset_deg
+
+    def centre_deg(self, estimate: TrackEstimate) -> np.ndarray:
+        """(F',) the centre of ``estimate``'s samples the correction starts from."""
+        return np.median(estimate.samples_deg, axis=0) if self.centre == "median" else estimate.mean_deg
 
 
 def fit_range(corrected_deg: list[np.ndarray], truth_deg: list[np.ndarray]) -> tuple[float, float]:
@@ -95,12 +108,12 @@ def mirrored(track: TokenTrack, preset: str) -> TokenTrack:
 def corrected_right_deg(
     model: AEPM | AEPMEnsemble, track: TokenTrack, preset: str, right_mean_deg: np.ndarray, bias: LeftKneeBias
 ) -> np.ndarray:
-    """(F',) the right knee's mean estimate (frames ``n_frames - 1`` on, as estimate_track) less
-    the slow part of the left knee's error, through the range map."""
+    """(F',) the right knee's estimate (frames ``n_frames - 1`` on, as estimate_track; the
+    centre ``bias`` starts from) less the slow part of the left knee's error, through the range map."""
     first = model.config.n_frames - 1
     left_measured = left_knee_flexion_deg(track, preset)[first:]
     if bias.mode == "mirror":
-        reference_error = estimate_track(model, mirrored(track, preset), preset).mean_deg - left_measured
+        reference_error = bias.centre_deg(estimate_track(model, mirrored(track, preset), preset)) - left_measured
     else:
         reference_error = right_mean_deg - left_measured
     return bias.mapped_deg(right_mean_deg - causal_mean(reference_error, bias.tau_s))
@@ -109,9 +122,9 @@ def corrected_right_deg(
 def with_left_knee_bias(
     model: AEPM | AEPMEnsemble, track: TokenTrack, preset: str, estimate: TrackEstimate, bias: LeftKneeBias
 ) -> TrackEstimate:
-    """``estimate`` (of ``track`` by ``model``) with its mean and every sample moved by the
-    correction: the spread, and so the variance, is the model's own."""
-    shift = corrected_right_deg(model, track, preset, estimate.mean_deg, bias) - estimate.mean_deg
+    """``estimate`` (of ``track`` by ``model``) with its mean the corrected centre and every
+    sample moved with it: the spread, and so the variance, is the model's own."""
+    shift = corrected_right_deg(model, track, preset, bias.centre_deg(estimate), bias) - estimate.mean_deg
     return replace(estimate, mean_deg=estimate.mean_deg + shift, samples_deg=estimate.samples_deg + shift)
 
 
@@ -131,7 +144,8 @@ class StreamingSymmetry:
         self.bias_deg = 0.0  # the slow mean of (right estimate - measured left knee), from none
 
     def update(self, right_mean_deg: float, frame_tokens: np.ndarray) -> float:
-        """The corrected right-knee mean for one frame, from its (T, C) tokens (the window's last)."""
+        """The corrected right-knee estimate for one frame from its centre (``bias.centre``) and its
+        (T, C) tokens (the window's last)."""
         left_deg = float(flexion_from_knee_token(frame_tokens[self.left][None], self.preset)[0])
         self.bias_deg += self.alpha * (right_mean_deg - left_deg - self.bias_deg)
         return float(self.bias.mapped_deg(right_mean_deg - self.bias_deg))

@@ -54,6 +54,10 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
 SERVING: dict[str, tuple[str, list[str]]] = {
     "symmetry-10": ("left knee as the bias reference, symmetry, tau 10 s", ["--left-knee-bias", "symmetry"]),
     "mirror-10": ("left knee as the bias reference, mirrored model, tau 10 s", ["--left-knee-bias", "mirror"]),
+    "symmetry-10-median": (
+        "symmetry, tau 10 s, from the samples' median",
+        ["--left-knee-bias", "symmetry", "--median"],
+    ),
     "symmetry-10-range": (
         "symmetry, tau 10 s, then the range map fitted on the calibration people",
         ["--left-knee-bias", "symmetry", "--fit-range"],
@@ -238,8 +242,9 @@ def rule(fold: int) -> str:
     chosen = min(kept)[1] if kept else BASE_RECIPE
     lines.append(f"Recipe: {chosen}" + (f" (not final: {', '.join(undecided)} undecided)." if undecided else "."))
     # Each serving lever against what it is served on: the symmetry on the plain models, the range
-    # map on the symmetry (it maps the symmetry's corrected estimate).
-    for lever, on in (("symmetry-10", ""), ("symmetry-10-range", "-symmetry-10")):
+    # map and the median on the symmetry (they change the symmetry's corrected estimate).
+    served_on = {"symmetry-10": "", "symmetry-10-range": "-symmetry-10", "symmetry-10-median": "-symmetry-10"}
+    for lever, on in served_on.items():
         plain, served = _seed_figures(chosen, fold, on), _seed_figures(chosen, fold, f"-{lever}")
         if len(plain) >= MIN_SEEDS and set(plain) <= set(served):
             lowered = all(served[s]["fold figure"] < plain[s]["fold figure"] for s in plain)

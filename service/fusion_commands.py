@@ -63,6 +63,7 @@ def _fit_variance(args: argparse.Namespace) -> int:
                    f"--seed {args.seed}" + (f" --weights {args.weights}" if args.weights else "")
                    + (f" --fold-weights {' '.join(map(str, args.fold_weights))}" if args.fold_weights else "")
                    + (f" --left-knee-bias {bias.mode} --bias-tau-s {bias.tau_s:g}" if bias else "")
+                   + (" --median" if bias and bias.centre == "median" else "")
                    + (" --fit-range" if args.fit_range else "")
                    + (f" --out {out}" if args.out else ""),
         "split": args.split, "inputs": ["angles", "imu"],

@@ -3,6 +3,7 @@ people of a leave-people-out fold they never trained on, the figure recipes are 
 aepm/fold_score.py) and ``kneestream ensemble`` (one weights file of several seeds' models)."""
 
 import argparse
+from dataclasses import asdict
 from pathlib import Path
 
 from aepm.ensemble import save_ensemble
@@ -18,10 +19,14 @@ from imu_pose.datasets import require_data_root
 def add_left_knee_bias_flags(parser: argparse.ArgumentParser, modes: tuple[str, ...] = MODES) -> None:
     parser.add_argument("--left-knee-bias", choices=modes, help="correct the estimate by the left knee (a lever)")
     parser.add_argument("--bias-tau-s", type=float, default=DEFAULT_BIAS_TAU_S, help="its time constant (s)")
+    parser.add_argument("--median", action="store_true", help="correct the samples' median, not their mean")
 
 
 def left_knee_bias_of(args: argparse.Namespace) -> LeftKneeBias | None:
-    return LeftKneeBias(args.left_knee_bias, args.bias_tau_s) if args.left_knee_bias else None
+    if args.median and not args.left_knee_bias:
+        raise ValueError("--median is the centre the left-knee correction starts from: give --left-knee-bias too")
+    centre = "median" if args.median else "mean"
+    return LeftKneeBias(args.left_knee_bias, args.bias_tau_s, centre=centre) if args.left_knee_bias else None
 
 
 def add_served_bias_flags(parser: argparse.ArgumentParser) -> None:
@@ -50,7 +55,7 @@ def _fold_score(args: argparse.Namespace) -> int:
     errors = fold_errors_deg(models, args.sensors, root, args.fold, datasets, bias, args.first_frame, args.fit_range)
     summary = summarise(errors)
     write_report(summary, args.report, fold=args.fold, sensors=args.sensors,
-                 left_knee_bias=None if bias is None else {"mode": bias.mode, "tau_s": bias.tau_s},
+                 left_knee_bias=None if bias is None else asdict(bias),
                  range_fitted_on_calibration=args.fit_range, first_frame=args.first_frame,
                  weights=[{"file": p.name, "sha256": sha256(p)} for p in args.weights])  # fmt: skip
     for dataset, entry in summary.items():

@@ -252,6 +252,8 @@ class DevicePipeline:
             flexion = flexion_from_knee_token(np.vstack([samples, samples.mean(axis=0)]), self.settings.preset)
             mean_deg = float(flexion[-1])
             if self.symmetry is not None:
+                if self.symmetry.bias.centre == "median":
+                    mean_deg = float(np.median(flexion[:-1]))
                 mean_deg = self.symmetry.update(mean_deg, frame.window[-1])  # type: ignore[index]
             aepm = RawEstimate(mean_deg, max(float(flexion[:-1].std()), MIN_STD_DEG) ** 2)
         if aepm is None and thigh is None and not self.publishing:

@@ -119,6 +119,18 @@ def test_a_bias_setting_outside_its_range_is_refused():
         LeftKneeBias("symmetry", 10.0, range_slope=0.1)
     with pytest.raises(ValueError, match="implausible"):
         LeftKneeBias("symmetry", 10.0, range_offset_deg=45.0)
+    with pytest.raises(ValueError, match="choose mean, median"):
+        LeftKneeBias("symmetry", 10.0, centre="mode")
+
+
+def test_the_median_centre_is_the_samples_median_where_the_mean_is_pulled_away():
+    from aepm.evaluate import TrackEstimate
+
+    # near a straight knee the samples spread one way: most at 3 deg, a few far up
+    samples = np.array([[3.0], [3.5], [2.5], [3.0], [40.0]]) * np.ones((1, 4))
+    estimate = TrackEstimate(np.zeros(4), samples, samples.mean(axis=0), samples.std(axis=0), np.zeros((4, 3)), None)
+    assert LeftKneeBias("symmetry", 1.0, centre="median").centre_deg(estimate) == pytest.approx(np.full(4, 3.0))
+    assert LeftKneeBias("symmetry", 1.0).centre_deg(estimate) == pytest.approx(np.full(4, 10.4))
 
 
 def test_the_variance_is_fitted_on_the_corrected_series_the_service_publishes():

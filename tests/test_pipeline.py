@@ -46,10 +46,17 @@ def _batches(suit, size: int) -> list[tuple[str, ImuBatch]]:
     return sorted(messages, key=lambda m: m[1].t[-1])
 
 
-@pytest.mark.parametrize(("temporal_span", "bias"), [(0, None), (7, None), (7, LeftKneeBias("symmetry", 0.1))])
+SYMMETRY_FROM_THE_MEDIAN_RANGED = LeftKneeBias("symmetry", 0.1, range_slope=0.9, range_offset_deg=2.0, centre="median")
+
+
+@pytest.mark.parametrize(
+    ("temporal_span", "bias"),
+    [(0, None), (7, None), (7, LeftKneeBias("symmetry", 0.1)), (7, SYMMETRY_FROM_THE_MEDIAN_RANGED)],
+)
 def test_live_estimates_equal_offline_evaluation(data_root, temporal_span, bias):
     """With a span model, offline evaluation runs along the track and the stream frame by frame;
-    with the left knee's symmetry, the stream's slow mean is the offline one's. (The stream's
+    with the left knee's symmetry, the stream's slow mean is the offline one's, and so are its
+    samples' median and the range map. (The stream's
     starts 1 s before the track's, at the protocol's end: with tau 0.1 s that is forgotten to
     e^-20 of the bias 100 frames on.)"""
     file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
@@ -62,6 +69,10 @@ def test_live_estimates_equal_offline_evaluation(data_root, temporal_span, bias)
         uncorrected = offline.mean_deg
         offline = with_left_knee_bias(model, track, "legs4", offline, bias)
         assert np.abs(offline.mean_deg - uncorrected).max() > 1.0  # the correction is no nought
+        if bias.centre == "median":
+            plain = with_left_knee_bias(model, track, "legs4", estimate_track(model, track, "legs4"),
+                                        LeftKneeBias("symmetry", 0.1, 0.9, 2.0))  # fmt: skip
+            assert np.abs(offline.mean_deg - plain.mean_deg).max() > 1.0  # the median is not the mean
     thigh, calibrations = load_thigh(default_thigh_weights()), load_calibrations(default_calibrations("full"))
     thigh_raw = thigh_series(thigh, track, 25)
     fused = fuse_series(aepm_series(offline), thigh_raw, FusionSettings(), calibrations).fused

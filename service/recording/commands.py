@@ -128,7 +128,8 @@ def evaluate_recording(args: argparse.Namespace) -> int:
     estimates = rerun(session, sensors, load_model(weights), thigh, calibrations, args.imu_rate,
                       status.get("calibration_protocol", "tpose-moves"),
                       None if bias is None else LeftKneeBias(bias["mode"], bias["tau_s"], bias.get("range_slope", 1.0),
-                                                             bias.get("range_offset_deg", 0.0)),
+                                                             bias.get("range_offset_deg", 0.0),
+                                                             bias.get("centre", "mean")),
                       status.get("use_mag", True))  # fmt: skip
     report = {
         "recording": str(args.recording), "sensors": sensors, "estimates": len(estimates),
