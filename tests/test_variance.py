@@ -1,5 +1,7 @@
 """Variance recalibration: the fit recovers a known miscalibration, and files round-trip."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -63,6 +65,16 @@ def test_the_left_knee_correction_travels_with_the_variances_it_was_fitted_with(
     assert served_left_knee_bias("symmetry", None, None) == LeftKneeBias("symmetry", 10.0)
     with pytest.raises(ValueError, match="choose as-calibrated, symmetry, none"):
         served_left_knee_bias("median", None, loaded)
+    # its centre and range map travel with it, and a file from before them reads as mean, identity
+    ranged = LeftKneeBias("symmetry", 8.0, range_slope=0.9, range_offset_deg=1.5, centre="median")
+    save_calibrations(SourceCalibrations(left_knee_bias=ranged), {}, path)
+    assert served_left_knee_bias("as-calibrated", 3.0, load_calibrations(path)) == LeftKneeBias(
+        "symmetry", 3.0, 0.9, 1.5, "median"
+    )
+    payload = json.loads(path.read_text())
+    payload["left_knee_bias"] = {"mode": "symmetry", "tau_s": 8.0}
+    path.write_text(json.dumps(payload))
+    assert load_calibrations(path).left_knee_bias == LeftKneeBias("symmetry", 8.0, 1.0, 0.0, "mean")
 
 
 def test_calibrated_fusion_publishes_calibrated_variances():
