@@ -75,6 +75,12 @@ class LeftKneeBias:
         return np.median(estimate.samples_deg, axis=0) if self.centre == "median" else estimate.mean_deg
 
 
+def bias_from_record(record: dict | None) -> LeftKneeBias | None:
+    """The correction a status or report recorded (``asdict`` of one; a record from before the
+    centre and the range map has neither: the mean, identity)."""
+    return None if record is None else LeftKneeBias(**record)
+
+
 def fit_range(corrected_deg: list[np.ndarray], truth_deg: list[np.ndarray]) -> tuple[float, float]:
     """(slope, offset_deg) of truth ≈ slope · corrected + offset by least squares over held-out
     recordings (each a (F',) pair), every recording weighing alike, as the variance fit weighs them."""

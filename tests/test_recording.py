@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from aepm.left_knee_bias import LeftKneeBias
+from aepm.left_knee_bias import LeftKneeBias, bias_from_record
 from aepm.weights import default_weights, load_model
 from fusion.thigh_training import load_thigh
 from fusion.weights import calibrations_for, default_thigh_weights
@@ -92,7 +92,7 @@ def test_the_recorded_input_rerun_offline_gives_the_live_estimates(recorded):
     # the correction the daemon served (the shipped calibration's), from its recorded status
     bias = session.status["left_knee_bias"]
     estimates = rerun(session, "full", recorded["model"], recorded["thigh"], recorded["calibrations"],
-                      left_knee_bias=None if bias is None else LeftKneeBias(bias["mode"], bias["tau_s"]))  # fmt: skip
+                      left_knee_bias=bias_from_record(bias))  # fmt: skip
     live = [e for e in recorded["live"] if e.status in ("ok", "degraded")]
     compared = against_live(estimates, live)
     assert compared["compared"] == len(live) > 100 and compared["live_without_rerun"] == 0
@@ -116,7 +116,7 @@ def test_a_rerun_takes_the_recorded_daemons_protocol_magnetometer_and_left_knee_
     recorder.close()
     status = bench.close()
     assert status["calibration_protocol"] == "stand-walk"
-    assert status["left_knee_bias"] == {"mode": "symmetry", "tau_s": 2.0} and status["use_mag"] is False
+    assert bias_from_record(status["left_knee_bias"]) == LeftKneeBias("symmetry", 2.0) and status["use_mag"] is False
     live = [e for e in bench.estimates if e.status in ("ok", "degraded")]
     report = tmp_path / "rerun.json"
     assert main(["evaluate", "--recording", str(recorder.paths(DEVICE)[0]), "--report", str(report)]) == 0

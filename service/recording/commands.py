@@ -11,7 +11,7 @@ from pathlib import Path
 
 import zenoh
 
-from aepm.left_knee_bias import LeftKneeBias
+from aepm.left_knee_bias import bias_from_record
 from aepm.weights import default_weights, load_model, sha256
 from fusion.thigh_training import load_thigh
 from fusion.weights import calibrations_for, default_thigh_weights
@@ -124,12 +124,9 @@ def evaluate_recording(args: argparse.Namespace) -> int:
     calibrations = None
     if status.get("variance_calibrated", True) and args.variance == "calibrated":
         _, calibrations = calibrations_for(weights, thigh_path, args.calibration)
-    bias = status.get("left_knee_bias")
     estimates = rerun(session, sensors, load_model(weights), thigh, calibrations, args.imu_rate,
                       status.get("calibration_protocol", "tpose-moves"),
-                      None if bias is None else LeftKneeBias(bias["mode"], bias["tau_s"], bias.get("range_slope", 1.0),
-                                                             bias.get("range_offset_deg", 0.0),
-                                                             bias.get("centre", "mean")),
+                      bias_from_record(status.get("left_knee_bias")),
                       status.get("use_mag", True))  # fmt: skip
     report = {
         "recording": str(args.recording), "sensors": sensors, "estimates": len(estimates),
