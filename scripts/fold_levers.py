@@ -58,6 +58,15 @@ SERVING: dict[str, tuple[str, list[str]]] = {
         "symmetry, tau 10 s, from the samples' median",
         ["--left-knee-bias", "symmetry", "--median"],
     ),
+    # Its time constant, from the median (the lever kept above): a faster or a slower slow mean.
+    "symmetry-5-median": (
+        "symmetry, tau 5 s, from the samples' median",
+        ["--left-knee-bias", "symmetry", "--bias-tau-s", "5", "--median"],
+    ),
+    "symmetry-20-median": (
+        "symmetry, tau 20 s, from the samples' median",
+        ["--left-knee-bias", "symmetry", "--bias-tau-s", "20", "--median"],
+    ),
     "symmetry-10-range": (
         "symmetry, tau 10 s, then the range map fitted on the calibration people",
         ["--left-knee-bias", "symmetry", "--fit-range"],
@@ -243,7 +252,8 @@ def rule(fold: int) -> str:
     lines.append(f"Recipe: {chosen}" + (f" (not final: {', '.join(undecided)} undecided)." if undecided else "."))
     # Each serving lever against what it is served on: the symmetry on the plain models, the range
     # map and the median on the symmetry (they change the symmetry's corrected estimate).
-    served_on = {"symmetry-10": "", "symmetry-10-range": "-symmetry-10", "symmetry-10-median": "-symmetry-10"}
+    served_on = {"symmetry-10": "", "symmetry-10-range": "-symmetry-10", "symmetry-10-median": "-symmetry-10",
+                 "symmetry-5-median": "-symmetry-10-median", "symmetry-20-median": "-symmetry-10-median"}  # fmt: skip
     for lever, on in served_on.items():
         plain, served = _seed_figures(chosen, fold, on), _seed_figures(chosen, fold, f"-{lever}")
         if len(plain) >= MIN_SEEDS and set(plain) <= set(served):
