@@ -56,7 +56,7 @@ def fold_errors_deg(
     of different context compare on the same frames (a short CMU walk loses a third of its frames
     to 57)."""
     if fit_range_on_calibration and left_knee_bias is None:
-        raise ValueError("the range map is fitted on the left-knee corrected estimate: give a left-knee bias")
+        raise ValueError("the range map (--fit-range) maps the left-knee corrected estimate: give --left-knee-bias")
     biases = [
         range_fitted(m, preset, data_root, datasets, left_knee_bias) if fit_range_on_calibration else left_knee_bias
         for m in models

@@ -50,8 +50,6 @@ def _fold_score(args: argparse.Namespace) -> int:
     models = [load_model(path) for path in args.weights]
     bias = left_knee_bias_of(args)
     root = require_data_root(args.data)
-    if args.fit_range and bias is None:
-        raise ValueError("--fit-range maps the left-knee corrected estimate: give --left-knee-bias too")
     errors = fold_errors_deg(models, args.sensors, root, args.fold, datasets, bias, args.first_frame, args.fit_range)
     summary = summarise(errors)
     write_report(summary, args.report, fold=args.fold, sensors=args.sensors,

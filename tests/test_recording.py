@@ -74,8 +74,8 @@ def test_a_recording_holds_every_message_on_its_channel_with_its_schema(recorded
     # every one the daemon published while it recorded, as a listener saw them, in order
     assert recorded["seen_before_close"] <= len(estimates) <= len(recorded["live"])
     live = [(e.t, e.status, e.angle_deg) for e in recorded["live"][: len(estimates)]]
-    assert [(json.loads(m.payload)["t"], json.loads(m.payload)["status"], json.loads(m.payload)["angle_deg"])
-            for m in estimates] == live  # fmt: skip
+    in_file = [json.loads(m.payload) for m in estimates]
+    assert [(e["t"], e["status"], e["angle_deg"]) for e in in_file] == live
     assert {e.status for e in recorded["live"][len(estimates) :]} <= {"no_input"}  # only the heartbeat after
     events = [json.loads(m.payload)["event"] for m in messages if m.schema_name == "kneestream.CalibrationEvent/1"]
     assert events == ["started", "calibrated"]
