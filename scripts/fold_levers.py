@@ -204,9 +204,15 @@ RULE_CANDIDATES = {"point": "", "gait-cycle": "-from-56", "point-gait-cycle": "-
 MIN_SEEDS = 3
 
 
-def _seed_figures(recipe: str, fold: int, lever: str = "") -> dict[int, dict[str, float]]:
-    reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json"))
-    return {int(r.parent.name.rsplit("-s", 1)[1]): lever_figures(r) for r in reports}
+def _seed_figures(recipe: str, folds: list[int], lever: str = "") -> dict[int, dict[str, float]]:
+    """Per seed, its figures on ``folds``: with several folds each figure is the mean of the seed's
+    runs on them (seed k of one fold with seed k of the others), for the seeds scored on all."""
+    per_fold = []
+    for fold in folds:
+        reports = sorted((ROOT / LEVERS).glob(f"{recipe}-f{fold}-s*/fold-score{lever}.json"))
+        per_fold.append({int(r.parent.name.rsplit("-s", 1)[1]): lever_figures(r) for r in reports})
+    seeds = sorted(set.intersection(*(set(f) for f in per_fold)))
+    return {s: {k: statistics.mean(f[s][k] for f in per_fold) for k in per_fold[0][s]} for s in seeds}
 
 
 def _passes(a: list[float], b: list[float]) -> bool:
@@ -220,12 +226,14 @@ def _a_last_seed_could_pass(runs: dict, base: dict) -> bool:
     return any(_passes([*a, x / 100], b) for x in range(0, 6001))
 
 
-def rule(fold: int) -> str:
-    """The rule applied to the runs there are: each verdict with the figures it rests on."""
-    lines = [f"Fold {fold}: training changes against {BASE_RECIPE} (fold figure, mean ± sd over seeds):"]
+def rule(folds: list[int]) -> str:
+    """The rule applied to the runs there are on ``folds`` (several: each seed's figures are its
+    mean over them): each verdict with the figures it rests on."""
+    named = f"Fold {folds[0]}" if len(folds) == 1 else f"Folds {', '.join(map(str, folds))} (each seed's mean)"
+    lines = [f"{named}: training changes against {BASE_RECIPE} (fold figure, mean ± sd over seeds):"]
     kept, undecided = [], []
     for recipe, base_lever in RULE_CANDIDATES.items():
-        base, runs = _seed_figures(BASE_RECIPE, fold, base_lever), _seed_figures(recipe, fold)
+        base, runs = _seed_figures(BASE_RECIPE, folds, base_lever), _seed_figures(recipe, folds)
         if len(base) >= MIN_SEEDS and len(runs) == MIN_SEEDS - 1 and not _a_last_seed_could_pass(runs, base):
             figures = ", ".join(f"{f['fold figure']:.2f}" for f in runs.values())
             lines.append(f"- {recipe}: seeds {figures}: not kept, whatever its last seed (no figure from 0 to 60 "
@@ -255,7 +263,7 @@ def rule(fold: int) -> str:
     served_on = {"symmetry-10": "", "symmetry-10-range": "-symmetry-10", "symmetry-10-median": "-symmetry-10",
                  "symmetry-5-median": "-symmetry-10-median", "symmetry-20-median": "-symmetry-10-median"}  # fmt: skip
     for lever, on in served_on.items():
-        plain, served = _seed_figures(chosen, fold, on), _seed_figures(chosen, fold, f"-{lever}")
+        plain, served = _seed_figures(chosen, folds, on), _seed_figures(chosen, folds, f"-{lever}")
         if len(plain) >= MIN_SEEDS and set(plain) <= set(served):
             lowered = all(served[s]["fold figure"] < plain[s]["fold figure"] for s in plain)
             figure = "fold figure"
@@ -264,11 +272,11 @@ def rule(fold: int) -> str:
             lines.append(f"Serving lever {lever} on its seeds{against}: {changes}: "
                          + ("kept" if lowered else "not kept"))  # fmt: skip
     for lever in ("", "-symmetry-10"):
-        report = ROOT / LEVERS / "ensembles" / f"{chosen}-f{fold}-s01" / f"fold-score{lever}.json"
-        members = [_seed_figures(chosen, fold, lever).get(s) for s in (0, 1)]
-        if report.exists() and all(members):
+        reports = [ROOT / LEVERS / "ensembles" / f"{chosen}-f{fold}-s01" / f"fold-score{lever}.json" for fold in folds]
+        members = [_seed_figures(chosen, folds, lever).get(s) for s in (0, 1)]
+        if all(r.exists() for r in reports) and all(members):
             mean = statistics.mean(m["fold figure"] for m in members)  # type: ignore[index]
-            figure = lever_figures(report)["fold figure"]
+            figure = statistics.mean(lever_figures(r)["fold figure"] for r in reports)
             served = " with symmetry-10" if lever else ""
             lines.append(f"Ensemble of seeds 0, 1{served}: {figure:.2f} against its members' {mean:.2f} "
                          f"(gain {mean - figure:.2f}; ships if > 0.2 and the latency holds)")  # fmt: skip
@@ -291,7 +299,7 @@ def main() -> None:
         act = run if args.action == "run" else ensemble
         act(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")], serving)
     elif args.action == "rule":
-        print("\n\n".join(rule(fold) for fold in folds))
+        print("\n\n".join(rule(f) for f in ([[fold] for fold in folds] + ([folds] if len(folds) > 1 else []))))
     elif args.action == "full":
         full(args.recipes.split(","), [int(s) for s in args.seeds.split(",")])
     else:
