@@ -84,6 +84,17 @@ def person_fold_files(root: str | Path, fold: int, datasets: tuple[str, ...] = D
     return chosen
 
 
+def person_of(file: DatasetFile) -> str | None:
+    """Who is recorded in ``file``, as the folds name people: ``h36m/S9``, ``cmu/07`` (one person in
+    cmu_bvh and cmu_amc alike), ``hdm05/bd``; None where the data do not say (cmu_expmap's
+    folders, the Bandai styles)."""
+    if file.dataset in ("cmu_bvh", "cmu_amc"):
+        return f"cmu/{file.subject}"
+    if file.dataset in ("h36m", "hdm05"):
+        return f"{file.dataset}/{file.subject}"
+    return None
+
+
 def _split_of(relative: str, rule: dict) -> str | None:
     def matches(key: str) -> bool:
         return any(fnmatch(relative, pattern) for pattern in rule.get(key, []))

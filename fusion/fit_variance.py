@@ -21,13 +21,14 @@ import numpy as np
 from aepm.evaluate import estimate_track
 from aepm.left_knee_bias import LeftKneeBias, fit_range, with_left_knee_bias
 from aepm.model import AEPM
-from aepm.splits import split_files
-from aepm.train import ALL_DATASETS
+from aepm.splits import person_fold_files, person_of, split_files
+from aepm.train import ALL_DATASETS, DEFAULT_DATASETS
 from aepm.windows import TokenTrack, track_from_file, track_from_imu
 from fusion.kalman import FusionSettings
 from fusion.offline import KneeSeries, aepm_series, fuse_series, thigh_series
 from fusion.thigh import ThighRegressor
 from fusion.variance import SourceCalibrations, VarianceModel, calibration_figures, fit_variance
+from imu_pose.datasets import DatasetFile
 from imu_pose.noise import NoiseProfile
 
 
@@ -52,21 +53,42 @@ def collect_held_out(
     seed: int,
     split: str = "validation",
     left_knee_bias: LeftKneeBias | None = None,
+    person_fold: int | None = None,
 ) -> list[HeldOutSeries]:
     """Both sources' raw series on every recording of ``split`` (validation, or calibration for a
     model trained with the calibration subjects held out), through both inputs. With
     ``left_knee_bias`` AEPM's series is the corrected one the service publishes with it, so that the
-    variance is fitted to the errors it will have."""
+    variance is fitted to the errors it will have. ``person_fold`` (with ``split`` "fold", for models
+    trained with ``--leave-out-fold K``): that person fold's recordings instead of the fold split's."""
     if split == "test":
         raise ValueError("variances are never fitted on test data")
+    if person_fold is not None and split != "fold":
+        raise ValueError("a person fold stands in for the fold split only")
+    if person_fold is None:
+        files = split_files(data_root, split, ALL_DATASETS)
+    else:
+        files = person_fold_captures(data_root, person_fold)
     collected = []
-    for file in split_files(data_root, split, ALL_DATASETS):
+    for file in files:
         for input in ("angles", "imu"):
             track = track_from_imu(file, preset, noise, seed) if input == "imu" else track_from_file(file, preset)
             if len(track.tokens) >= model.config.n_frames:
                 collected.append(held_out_series(model, thigh, track, preset, str(file.path), input, split,
                                                  left_knee_bias))  # fmt: skip
     return collected
+
+
+def person_fold_captures(data_root: str | Path, fold: int) -> list[DatasetFile]:
+    """Person fold ``fold``'s recordings in the trained folders, each capture once: a CMU take read
+    both as BVH and as AMC is the same motion, and would count twice in a fit where every
+    recording weighs alike (the BVH, read first, stays)."""
+    seen, captures = set(), []
+    for file in person_fold_files(data_root, fold, DEFAULT_DATASETS):
+        capture = (person_of(file), file.path.name.split(".")[0])
+        if capture not in seen:
+            seen.add(capture)
+            captures.append(file)
+    return captures
 
 
 def held_out_series(

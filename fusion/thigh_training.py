@@ -53,6 +53,7 @@ class ThighTrainSettings:
     datasets: tuple[str, ...] = ALL_DATASETS
     hold_out_calibration: bool = False  # leave the calibration split's subjects out of training
     hold_out_fold: bool = False  # a fold model: the calibration and the fold split's subjects out
+    leave_out_fold: int | None = None  # a person fold's people out too (aepm/splits.toml person_folds)
 
 
 def _windows(tracks: list[ThighTrack], n_frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -79,9 +80,12 @@ def train_thigh(settings: ThighTrainSettings) -> dict:
     train_files = split_files(
         settings.data_root, "train", settings.datasets,
         hold_out=settings.hold_out_calibration, hold_out_fold=settings.hold_out_fold,
+        leave_out_fold=settings.leave_out_fold,
     )  # fmt: skip
     train = [thigh_track(f) for f in train_files]
-    validation = [thigh_track(f) for f in split_files(settings.data_root, "validation", settings.datasets)]
+    validation_files = split_files(settings.data_root, "validation", settings.datasets,
+                                   leave_out_fold=settings.leave_out_fold)  # fmt: skip
+    validation = [thigh_track(f) for f in validation_files]
     windows, knees = _windows(train, config.n_frames)
     val_windows, val_knees = (torch.from_numpy(a) for a in _windows(validation, config.n_frames))
     model = ThighRegressor(config)

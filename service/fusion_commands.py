@@ -29,7 +29,7 @@ def _train_thigh(args: argparse.Namespace) -> int:
     settings = ThighTrainSettings(data_root=str(_data_root(args)), run_dir=str(args.run_dir), seed=args.seed,
                                   steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                   hold_out_calibration=args.hold_out_calibration,
-                                  hold_out_fold=args.hold_out_fold,
+                                  hold_out_fold=args.hold_out_fold, leave_out_fold=args.leave_out_fold,
                                   datasets=datasets)  # fmt: skip
     print(json.dumps(train_thigh(settings), indent=2))
     return 0
@@ -45,14 +45,15 @@ def _fit_variance(args: argparse.Namespace) -> int:
     models = {args.split: (load_model(aepm_path), load_thigh(thigh_path))}
     if args.fold_weights:
         models["fold"] = (load_model(args.fold_weights[0]), load_thigh(args.fold_weights[1]))
+    if args.fold_people is not None and not args.fold_weights:
+        raise ValueError("--fold-people K reads person fold K through fold models: give --fold-weights too")
     bias = left_knee_bias_of(args)
     if args.fit_range and bias is None:
         raise ValueError("--fit-range maps the left-knee corrected estimate: give --left-knee-bias symmetry too")
-    held_out = [
-        series
-        for split, (model, thigh) in models.items()
-        for series in collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split, bias)
-    ]
+    held_out = []
+    for split, (model, thigh) in models.items():
+        people = args.fold_people if split == "fold" else None
+        held_out += collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split, bias, people)
     if args.fit_range:
         held_out, bias = with_fitted_range(held_out, bias, args.split)
     calibrations, figures = fit_from_series(held_out)
@@ -62,6 +63,7 @@ def _fit_variance(args: argparse.Namespace) -> int:
         "command": f"kneestream fit-variance --sensors {args.sensors} --split {args.split} --noise {args.noise} "
                    f"--seed {args.seed}" + (f" --weights {args.weights}" if args.weights else "")
                    + (f" --fold-weights {' '.join(map(str, args.fold_weights))}" if args.fold_weights else "")
+                   + (f" --fold-people {args.fold_people}" if args.fold_people is not None else "")
                    + (f" --left-knee-bias {bias.mode} --bias-tau-s {bias.tau_s:g}" if bias else "")
                    + (" --median" if bias and bias.centre == "median" else "")
                    + (" --fit-range" if args.fit_range else "")
@@ -114,6 +116,8 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     thigh.add_argument("--batch-size", type=int, default=_THIGH_DEFAULTS.batch_size)
     thigh.add_argument("--lr", type=float, default=_THIGH_DEFAULTS.lr)
     add_hold_out_flag(thigh)
+    thigh.add_argument("--leave-out-fold", type=int, metavar="K", choices=(0, 1, 2),
+                       help="leave person fold K's people out too (aepm/splits.toml person_folds)")  # fmt: skip
     add_datasets_flag(thigh)
     thigh.set_defaults(run=_train_thigh)
 
@@ -131,6 +135,11 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     fit.add_argument(
         "--fold-weights", type=Path, nargs=2, metavar=("AEPM", "THIGH"),
         help="fold models (trained with --hold-out-fold): their errors on the fold split join the fit",
+    )  # fmt: skip
+    fit.add_argument(
+        "--fold-people", type=int, metavar="K", choices=(0, 1, 2),
+        help="the fold models' series are person fold K's recordings (models trained with --leave-out-fold K) "
+        "instead of the fold split's",
     )  # fmt: skip
     add_left_knee_bias_flags(fit, modes=("symmetry",))
     fit.add_argument("--fit-range", action="store_true", help="fit the corrected estimate's range map there too")
