@@ -70,6 +70,18 @@ def estimate_thigh(model: ThighRegressor, track: ThighTrack) -> tuple[np.ndarray
     return mean.numpy(), np.exp(logvar.numpy())
 
 
+def thigh_training_files(settings: ThighTrainSettings) -> tuple[list[DatasetFile], list[DatasetFile]]:
+    """The files the estimator trains on and those that choose its step: a left-out person fold's
+    people are in neither, as for AEPM's fold models."""
+    train = split_files(
+        settings.data_root, "train", settings.datasets,
+        hold_out=settings.hold_out_calibration, hold_out_fold=settings.hold_out_fold,
+        leave_out_fold=settings.leave_out_fold,
+    )  # fmt: skip
+    fold = settings.leave_out_fold
+    return train, split_files(settings.data_root, "validation", settings.datasets, leave_out_fold=fold)
+
+
 def train_thigh(settings: ThighTrainSettings) -> dict:
     """Fit on the train split, keep the step with the best validation RMSE; writes
     ``thigh.pt`` and ``thigh.json`` (settings and figures) to the run folder."""
@@ -77,14 +89,8 @@ def train_thigh(settings: ThighTrainSettings) -> dict:
     rng = np.random.default_rng(settings.seed)
     config = ThighConfig()
     started = time.perf_counter()
-    train_files = split_files(
-        settings.data_root, "train", settings.datasets,
-        hold_out=settings.hold_out_calibration, hold_out_fold=settings.hold_out_fold,
-        leave_out_fold=settings.leave_out_fold,
-    )  # fmt: skip
+    train_files, validation_files = thigh_training_files(settings)
     train = [thigh_track(f) for f in train_files]
-    validation_files = split_files(settings.data_root, "validation", settings.datasets,
-                                   leave_out_fold=settings.leave_out_fold)  # fmt: skip
     validation = [thigh_track(f) for f in validation_files]
     windows, knees = _windows(train, config.n_frames)
     val_windows, val_knees = (torch.from_numpy(a) for a in _windows(validation, config.n_frames))

@@ -40,13 +40,13 @@ def _fit_variance(args: argparse.Namespace) -> int:
     thigh_path = args.thigh_weights or default_thigh_weights()
     if args.fold_weights and args.split != "calibration":
         raise ValueError("--fold-weights add the fold split to the calibration split: use --split calibration")
+    if args.fold_people is not None and not args.fold_weights:
+        raise ValueError("--fold-people K reads person fold K through fold models: give --fold-weights too")
     data_root, noise = _data_root(args), NOISE_PROFILES[args.noise]
     # every model loads before the minutes of collecting: a bad path fails at once
     models = {args.split: (load_model(aepm_path), load_thigh(thigh_path))}
     if args.fold_weights:
         models["fold"] = (load_model(args.fold_weights[0]), load_thigh(args.fold_weights[1]))
-    if args.fold_people is not None and not args.fold_weights:
-        raise ValueError("--fold-people K reads person fold K through fold models: give --fold-weights too")
     bias = left_knee_bias_of(args)
     if args.fit_range and bias is None:
         raise ValueError("--fit-range maps the left-knee corrected estimate: give --left-knee-bias symmetry too")

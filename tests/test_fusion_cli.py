@@ -43,6 +43,9 @@ def test_fusion_commands_fail_in_one_line(data_root, tmp_path, capsys):
     fold = ["fit-variance", "--data", str(data_root), "--out", str(tmp_path / "v.json")]
     assert main([*fold, "--fold-weights", missing, missing]) == 2  # the validation split has no fold
     assert "--split calibration" in capsys.readouterr().err
+    assert main([*fold, "--split", "calibration", "--fold-people", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "give --fold-weights too" in err and err.count("\n") == 1
     assert main([*fold, "--split", "calibration", "--fold-weights", missing, missing]) == 2
     err = capsys.readouterr().err
     assert "no such weights file" in err and err.count("\n") == 1 and not (tmp_path / "v.json").exists()

@@ -164,3 +164,32 @@ def test_no_capture_lands_on_two_sides(data_root):
                 sides.setdefault(key, {}).setdefault(split, []).append(file.path.name)
     clashes = {key: held for key, held in sides.items() if any(a in held and b in held for a, b in APART)}
     assert clashes == {}, f"captures on two sides: {list(clashes.items())[:3]}"
+
+
+def test_person_of_names_people_as_the_folds_do():
+    from pathlib import Path
+
+    from aepm.splits import person_of
+    from imu_pose.datasets import DatasetFile
+
+    def file(dataset: str, subject: str) -> DatasetFile:
+        return DatasetFile(Path("x"), dataset, "bvh", None, "walk", subject)
+
+    assert person_of(file("h36m", "S9")) == "h36m/S9"
+    assert person_of(file("cmu_bvh", "07")) == person_of(file("cmu_amc", "07")) == "cmu/07"
+    assert person_of(file("hdm05", "bd")) == "hdm05/bd"
+    assert person_of(file("cmu_expmap", "train")) is None and person_of(file("bandai2", "feminine")) is None
+
+
+def test_person_fold_captures_hold_each_capture_of_the_fold_once(data_root):
+    from aepm.splits import person_of
+    from aepm.train import DEFAULT_DATASETS
+    from fusion.fit_variance import person_fold_captures
+
+    captures = person_fold_captures(data_root, 0)
+    keys = [(person_of(f), f.path.name.split(".")[0]) for f in captures]
+    assert len(keys) == len(set(keys))  # a CMU take read as BVH and as AMC counts once
+    everything = person_fold_files(data_root, 0, DEFAULT_DATASETS)
+    assert set(keys) == {(person_of(f), f.path.name.split(".")[0]) for f in everything}
+    assert len(everything) > len(captures)  # there were copies to drop (CMU 07 in both formats)
+    assert {person_of(f) for f in captures} == {"h36m/S1", "h36m/S9", "cmu/07", "cmu/12", "cmu/32", "cmu/38"}

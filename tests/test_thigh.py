@@ -50,3 +50,15 @@ def test_the_serving_path_equals_the_regressor():
     np.testing.assert_allclose(served[:, 0], mean.numpy(), rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(served[:, 1], np.exp(logvar.numpy()), rtol=1e-4)
     assert ThighEstimator(model).estimate_window(windows[2]) == pytest.approx(tuple(served[2]), rel=1e-5)
+
+
+def test_a_left_out_fold_neither_trains_nor_chooses_the_thigh_estimator(data_root):
+    from aepm.splits import person_fold_files, person_of
+    from fusion.thigh_training import thigh_training_files
+
+    settings = ThighTrainSettings(data_root=str(data_root), hold_out_calibration=True, leave_out_fold=0)
+    train, validation = thigh_training_files(settings)
+    fold_people = {person_of(f) for f in person_fold_files(data_root, 0, settings.datasets)}
+    assert fold_people and not fold_people & {person_of(f) for f in train + validation}
+    everyone, _ = thigh_training_files(ThighTrainSettings(data_root=str(data_root), hold_out_calibration=True))
+    assert fold_people <= {person_of(f) for f in everyone}  # without the flag they train
