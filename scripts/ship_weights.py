@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 
 import torch
-from fold_levers import lever_figures  # scripts/, beside this one
+from fold_levers import RECIPES, full_command, lever_figures  # scripts/, beside this one
 
 from aepm.ensemble import save_ensemble
 from aepm.weights import WEIGHTS_DIR, sha256
@@ -35,6 +35,18 @@ from aepm.weights import WEIGHTS_DIR, sha256
 ROOT = Path(__file__).resolve().parents[1]
 LEVERS_PAGE = ROOT / "docs" / "results" / "levers.md"
 RULE_HEADING = "## The shipping rule"
+
+
+def member_command(run_dir: Path, settings: dict) -> str:
+    """How the run was made: a recipe of scripts/fold_levers.py on the shipped schedule
+    (``training/<recipe>-s<seed>``) by its exact command, any other by its preset and seed."""
+    recipe, _, seed = run_dir.name.rpartition("-s")
+    if recipe in RECIPES and seed.isdigit() and int(seed) == settings["seed"]:
+        flags = " ".join(full_command(recipe, int(seed)))
+        return (f"python scripts/fold_levers.py full --recipes {recipe} --seeds {seed}, i.e. kneestream train "
+                f"{flags} (resumed across sessions with the same command)")  # fmt: skip
+    return (f"kneestream train --sensors {settings['preset']} --seed {settings['seed']} --run-dir "
+            f"{run_dir.as_posix()} (the flags below; resumed across sessions with the same command)")  # fmt: skip
 
 
 def _member(run_dir: Path) -> dict:
@@ -50,8 +62,7 @@ def _member(run_dir: Path) -> dict:
     metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     return {
         "run_dir": run_dir.as_posix(),
-        "command": f"kneestream train --sensors {settings['preset']} --seed {settings['seed']} --run-dir "
-        f"{run_dir.as_posix()} (the flags below; resumed across sessions with the same command)",
+        "command": member_command(run_dir, settings),
         "settings": flags,
         "seed": settings["seed"],
         "epochs_trained": state["epoch"],
