@@ -4,6 +4,8 @@ variance on that person's recordings through the IMU path.
 
     python scripts/variance_people.py collect   # the series, once (about 15 min): reports/variance-people/
     python scripts/variance_people.py score     # the leave-one-person-out table and the rule's verdict
+    python scripts/variance_people.py thigh-series --thigh more   # thigh series of training/thigh-more, -f0-more
+    python scripts/variance_people.py score --thigh more           # on the chosen pool: that thigh against the shipped
 
 The shipped pool is the calibration people (S11, CMU 16, through the shipped models) and S1
 (through the fold-0 ensemble and ``training/thigh-fold``); the wider pool is the calibration people
@@ -16,15 +18,18 @@ import argparse
 import json
 import pickle
 import statistics
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from aepm.splits import person_of
 from aepm.weights import load_model
+from aepm.windows import track_from_file, track_from_imu
 from fusion.fit_variance import HeldOutSeries, collect_held_out, fit_from_series
 from fusion.kalman import FusionSettings
-from fusion.offline import fuse_series
+from fusion.offline import fuse_series, thigh_series
 from fusion.thigh_training import load_thigh
 from fusion.variance import NOMINAL, TOLERANCE, calibration_figures, load_calibrations
 from imu_pose.datasets import describe, require_data_root
@@ -38,6 +43,7 @@ SHIPPED_POOL_THIGH = "training/thigh-fold/thigh.pt"  # trained without S1 and th
 WIDER_POOL_THIGH = "training/thigh-f0/thigh.pt"  # trained without fold 0 and the calibration people
 CALIBRATION_FILE = "fusion/weights/variance-full.json"
 MAX_RMSE_RISE_DEG = 0.1
+N_FRAMES = 25  # the window of the shipped full model (and its fold ensemble): the frames scored
 
 
 def person(series: HeldOutSeries) -> str:
@@ -90,48 +96,108 @@ def _scored(series: list[HeldOutSeries], pool: list[HeldOutSeries]) -> dict:
     return {"rmse_deg": rmse, "distance": _distance(figures), **figures}
 
 
-def score() -> None:
-    calibration, s1, fold0 = _load("calibration"), _load("s1"), _load("fold0")
-    pools = {"shipped": calibration + s1, "wider": calibration + fold0}
-    evaluated = calibration + fold0  # each person's own series: the calibration people's, the fold's
-    people = sorted({person(s) for s in evaluated})
+def _table(rows: dict[str, dict[str, dict]], column: str) -> tuple[str, dict[str, dict]]:
+    """The per-person rows of each variant and their means over people, as markdown."""
+    people, variants = sorted(rows), list(next(iter(rows.values())))
+    keys = ("rmse_deg", "coverage_1sigma", "coverage_2sigma", "mean_z2", "distance")
+    means = {v: {k: statistics.mean(rows[p][v][k] for p in people) for k in keys} for v in variants}
+    lines = [
+        f"| person | {column} | fused RMSE | ±1σ | ±2σ | mean z² | distance |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for who, variant, r in [(p, v, rows[p][v]) for p in people for v in variants] + [
+        ("**mean**", v, means[v]) for v in variants
+    ]:
+        lines.append(f"| {who} | {variant} | {r['rmse_deg']:.2f} | {r['coverage_1sigma']:.3f} | "
+                     f"{r['coverage_2sigma']:.3f} | {r['mean_z2']:.2f} | {r['distance']:.2f} |")  # fmt: skip
+    return "\n".join(lines), means
+
+
+def _leave_one_person_out(evaluated: dict[str, list[HeldOutSeries]], pools: dict[str, list[HeldOutSeries]]) -> dict:
+    """Per person of ``evaluated`` (per variant, that person's series), each variant's pool fitted
+    without the person and scored on the person's series of the same variant."""
+    people = sorted({person(s) for s in next(iter(evaluated.values()))})
     rows = {}
     for who in people:
-        mine = [s for s in evaluated if person(s) == who]
-        rows[who] = {name: _scored(mine, [s for s in pool if person(s) != who]) for name, pool in pools.items()}
-        print(who, json.dumps({k: round(v["distance"], 2) for k, v in rows[who].items()}), flush=True)
-    means = {name: {k: statistics.mean(rows[p][name][k] for p in people)
-                    for k in ("distance", "rmse_deg", "coverage_1sigma", "coverage_2sigma", "mean_z2")}
-             for name in pools}  # fmt: skip
-    lines = ["| person | pool | fused RMSE | ±1σ | ±2σ | mean z² | distance |", "|---|---|---:|---:|---:|---:|---:|"]
-    for who in people:
-        for name in pools:
-            r = rows[who][name]
-            lines.append(f"| {who} | {name} | {r['rmse_deg']:.2f} | {r['coverage_1sigma']:.3f} | "
-                         f"{r['coverage_2sigma']:.3f} | {r['mean_z2']:.2f} | {r['distance']:.2f} |")  # fmt: skip
-    for name in pools:
-        m = means[name]
-        lines.append(f"| **mean** | {name} | {m['rmse_deg']:.2f} | {m['coverage_1sigma']:.3f} | "
-                     f"{m['coverage_2sigma']:.3f} | {m['mean_z2']:.2f} | {m['distance']:.2f} |")  # fmt: skip
-    ships = (means["wider"]["distance"] < means["shipped"]["distance"]
-             and means["wider"]["rmse_deg"] <= means["shipped"]["rmse_deg"] + MAX_RMSE_RISE_DEG)  # fmt: skip
-    wider, shipped = means["wider"], means["shipped"]
-    verdict = (f"Wider pool: mean distance {wider['distance']:.2f} against {shipped['distance']:.2f}, "
-               f"fused RMSE {wider['rmse_deg']:.2f} against {shipped['rmse_deg']:.2f}: "
-               + ("ships" if ships else "does not ship"))  # fmt: skip
-    print("\n".join(lines) + "\n\n" + verdict)
-    (ROOT / OUT / "score.json").write_text(json.dumps({"rows": rows, "means": means, "ships": ships}, indent=2) + "\n")
+        rows[who] = {
+            v: _scored([s for s in evaluated[v] if person(s) == who], [s for s in pools[v] if person(s) != who])
+            for v in pools
+        }
+        print(who, json.dumps({k: round(r["distance"], 2) for k, r in rows[who].items()}), flush=True)
+    return rows
+
+
+def _series_sets(thigh: str) -> tuple[list[HeldOutSeries], list[HeldOutSeries], list[HeldOutSeries]]:
+    """The calibration people's, S1's (the shipped pool's) and fold 0's series with thigh variant
+    ``thigh`` ("" the shipped estimator's data; "more" the default folders')."""
+    if not thigh:
+        return _load("calibration"), _load("s1"), _load("fold0")
+    fold0 = _load(f"fold0-{thigh}")
+    return _load(f"calibration-{thigh}"), [s for s in fold0 if person(s) == "h36m/S1"], fold0
+
+
+def score(thigh: str | None) -> None:
+    """Without ``thigh``: the shipped pool against the wider one. With it: on the pool that rule
+    chose, the shipped thigh estimator's series against the ``thigh`` variant's."""
+    if thigh is None:
+        calibration, s1, fold0 = _series_sets("")
+        pools = {"shipped": calibration + s1, "wider": calibration + fold0}
+        rows = _leave_one_person_out({v: calibration + fold0 for v in pools}, pools)
+        table, means = _table(rows, "pool")
+        candidate, shipped = means["wider"], means["shipped"]
+        ships = (candidate["distance"] < shipped["distance"]
+                 and candidate["rmse_deg"] <= shipped["rmse_deg"] + MAX_RMSE_RISE_DEG)  # fmt: skip
+        name, out = "Wider pool", "score.json"
+    else:
+        chosen = "wider" if json.loads((ROOT / OUT / "score.json").read_text())["ships"] else "shipped"
+        evaluated, pools = {}, {}
+        for variant, label in (("", "shipped"), (thigh, thigh)):
+            calibration, s1, fold0 = _series_sets(variant)
+            evaluated[label], pools[label] = calibration + fold0, calibration + (fold0 if chosen == "wider" else s1)
+        rows = _leave_one_person_out(evaluated, pools)
+        table, means = _table(rows, f"thigh ({chosen} pool)")
+        candidate, shipped = means[thigh], means["shipped"]
+        ships = candidate["rmse_deg"] < shipped["rmse_deg"] and candidate["distance"] <= shipped["distance"]
+        name, out = f"Thigh {thigh}", f"score-thigh-{thigh}.json"
+    print(f"{table}\n\n{name}: mean distance {candidate['distance']:.2f} against {shipped['distance']:.2f}, "
+          f"fused RMSE {candidate['rmse_deg']:.2f} against {shipped['rmse_deg']:.2f}: "
+          + ("ships" if ships else "does not ship"))  # fmt: skip
+    (ROOT / OUT / out).write_text(json.dumps({"rows": rows, "means": means, "ships": ships}, indent=2) + "\n")
+
+
+def thigh_series_of(thigh: str) -> None:
+    """The collected series with their thigh series made again by ``training/thigh-<thigh>`` (the
+    calibration people's) and ``training/thigh-f0-<thigh>`` (fold 0's); AEPM's are kept."""
+    noise = NOISE_PROFILES["mems"]
+    for name, model_dir in (("calibration", f"thigh-{thigh}"), ("fold0", f"thigh-f0-{thigh}")):
+        model = load_thigh(ROOT / "training" / model_dir / "thigh.pt")
+        remade = []
+        for s in _load(name):
+            file = describe(s.source)
+            if file is None:
+                raise ValueError(f"{s.source}: not a shared-data file any more")
+            track = track_from_imu(file, "full", noise, 0) if s.input == "imu" else track_from_file(file, "full")
+            with torch.no_grad():
+                series = thigh_series(model, track, N_FRAMES)
+            if len(series.mean_deg) != len(s.truth_deg):
+                raise ValueError(f"{s.source}: {len(series.mean_deg)} thigh frames against {len(s.truth_deg)}")
+            remade.append(replace(s, thigh=series))
+        (ROOT / OUT / f"{name}-{thigh}.pkl").write_bytes(pickle.dumps(remade))
+        print(f"{name}-{thigh}: {len(remade)} series", flush=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("action", choices=("collect", "score"))
+    parser.add_argument("action", choices=("collect", "thigh-series", "score"))
     parser.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
+    parser.add_argument("--thigh", help="a thigh variant (training/thigh-<T>, thigh-f0-<T>): more", default=None)
     args = parser.parse_args()
     if args.action == "collect":
         collect(require_data_root(args.data))
+    elif args.action == "thigh-series":
+        thigh_series_of(args.thigh or "more")
     else:
-        score()
+        score(args.thigh)
 
 
 if __name__ == "__main__":
