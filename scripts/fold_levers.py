@@ -233,6 +233,13 @@ def rule(folds: list[int]) -> str:
     lines = [f"{named}: training changes against {BASE_RECIPE} (fold figure, mean ± sd over seeds):"]
     kept, undecided = [], []
     for recipe, base_lever in RULE_CANDIDATES.items():
+        untrained = [f for f in folds if not _seed_figures(recipe, [f])]
+        if len(folds) > 1 and untrained:
+            # A recipe is judged on the folds it was trained on (docs/results/levers.md, "Fold 1").
+            trained = ", ".join(str(f) for f in folds if f not in untrained) or "none"
+            lines.append(f"- {recipe}: not trained on fold {', '.join(map(str, untrained))}: its verdict is that "
+                         f"of fold {trained} alone")  # fmt: skip
+            continue
         base, runs = _seed_figures(BASE_RECIPE, folds, base_lever), _seed_figures(recipe, folds)
         if len(base) >= MIN_SEEDS and len(runs) == MIN_SEEDS - 1 and not _a_last_seed_could_pass(runs, base):
             figures = ", ".join(f"{f['fold figure']:.2f}" for f in runs.values())
