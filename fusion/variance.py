@@ -46,13 +46,18 @@ def _weights(n: int, weights: np.ndarray | None) -> np.ndarray:
     return np.full(n, 1.0 / n) if weights is None else np.asarray(weights, float) / np.sum(weights)
 
 
+def coverage_distance(figures: dict) -> float:
+    """How far ``calibration_figures`` lie from a Gaussian's: the squared distances of the ±1σ, ±2σ
+    coverage and mean z², each in units of its tolerance."""
+    return sum(((figures[k] - NOMINAL[k]) / TOLERANCE[k]) ** 2 for k in NOMINAL)
+
+
 def _coverage_factor(error_deg: np.ndarray, var_deg2: np.ndarray, w: np.ndarray) -> float:
     """The factor on ``var_deg2`` whose ±1σ, ±2σ coverage and mean z² lie closest to a Gaussian's,
     each in units of its tolerance."""
 
     def distance(factor: float) -> float:
-        figures = calibration_figures(error_deg, factor * var_deg2, w)
-        return sum(((figures[k] - NOMINAL[k]) / TOLERANCE[k]) ** 2 for k in NOMINAL)
+        return coverage_distance(calibration_figures(error_deg, factor * var_deg2, w))
 
     factors = np.exp(np.linspace(np.log(0.5), np.log(2.0), 141))
     return float(factors[np.argmin([distance(f) for f in factors])])

@@ -31,7 +31,7 @@ from fusion.fit_variance import HeldOutSeries, collect_held_out, fit_from_series
 from fusion.kalman import FusionSettings
 from fusion.offline import fuse_series, thigh_series
 from fusion.thigh_training import load_thigh
-from fusion.variance import NOMINAL, TOLERANCE, calibration_figures, load_calibrations
+from fusion.variance import calibration_figures, coverage_distance, load_calibrations
 from imu_pose.datasets import describe, require_data_root
 from imu_pose.noise import NOISE_PROFILES
 
@@ -79,10 +79,6 @@ def _load(name: str) -> list[HeldOutSeries]:
     return pickle.loads(path.read_bytes())  # written by `collect` above, on this machine
 
 
-def _distance(figures: dict) -> float:
-    return sum(((figures[k] - NOMINAL[k]) / TOLERANCE[k]) ** 2 for k in NOMINAL)
-
-
 def _scored(series: list[HeldOutSeries], pool: list[HeldOutSeries]) -> dict:
     """The fused estimate of ``series`` (IMU input) with variances fitted on ``pool``."""
     calibrations, _ = fit_from_series(pool)
@@ -93,7 +89,7 @@ def _scored(series: list[HeldOutSeries], pool: list[HeldOutSeries]) -> dict:
     weights = np.concatenate([np.full(len(s.truth_deg), 1.0 / len(s.truth_deg)) for s in imu])
     figures = calibration_figures(errors, np.concatenate([f.var_deg2 for f in fused]), weights)
     rmse = float(np.sqrt(np.sum(weights * errors**2) / np.sum(weights)))
-    return {"rmse_deg": rmse, "distance": _distance(figures), **figures}
+    return {"rmse_deg": rmse, "distance": coverage_distance(figures), **figures}
 
 
 def _table(rows: dict[str, dict[str, dict]], column: str) -> tuple[str, dict[str, dict]]:
