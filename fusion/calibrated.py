@@ -51,10 +51,14 @@ class CalibratedFusion:
             return float("nan")
         return sum(d for _, d in self._disagreements) / len(self._disagreements)
 
-    def _calibrated(self, source: str, raw: SourceEstimate | None, disagreement_deg2: float) -> SourceEstimate | None:
+    def _calibrated(
+        self, source: str, raw: SourceEstimate | None, disagreement_deg2: float, out_of_gait: bool
+    ) -> SourceEstimate | None:
         if raw is None:
             return None
-        return SourceEstimate(raw.mean_deg, float(self.calibrations.of(source).apply(raw.var_deg2, disagreement_deg2)))
+        model = self.calibrations.of(source)
+        var_deg2 = float(model.apply(raw.var_deg2, disagreement_deg2, raw.mean_deg, out_of_gait))
+        return SourceEstimate(raw.mean_deg, var_deg2)
 
     def step(
         self, t_s: float, aepm: SourceEstimate | None, thigh: SourceEstimate | None, thigh_in_gait: bool = True
@@ -62,7 +66,9 @@ class CalibratedFusion:
         """Raw estimates for the frame at ``t_s`` (None where a source has none) -> the fused estimate.
         ``thigh_in_gait``: whether the thigh moves as in gait (``fusion.gait.ThighGaitDetector``)."""
         disagreement = self._disagreement_deg2(t_s, aepm, thigh)
-        aepm, thigh = self._calibrated("aepm", aepm, disagreement), self._calibrated("thigh", thigh, disagreement)
+        out_of_gait = not thigh_in_gait
+        aepm = self._calibrated("aepm", aepm, disagreement, out_of_gait)
+        thigh = self._calibrated("thigh", thigh, disagreement, out_of_gait)
         if aepm is not None:
             self.filter.update("aepm", t_s, aepm.mean_deg, aepm.var_deg2)
         if thigh is not None and (thigh_in_gait or aepm is None):
@@ -71,6 +77,7 @@ class CalibratedFusion:
             self.filter.hold_back("thigh", t_s, thigh.mean_deg, thigh.var_deg2)
         fused = self.filter.estimate(t_s)
         model = self.calibrations.fused
-        var = min(float(model.apply(fused.var_deg2, disagreement)), self.filter.settings.max_var_deg2)
+        var = min(float(model.apply(fused.var_deg2, disagreement, fused.angle_deg, out_of_gait)),
+                  self.filter.settings.max_var_deg2)  # fmt: skip
         published = FusedEstimate(fused.t_s, fused.angle_deg, var, fused.status, fused.fresh_sources)
         return FusionStep(aepm, thigh, published, disagreement)

@@ -25,9 +25,9 @@ from aepm.splits import person_fold_files, person_of, split_files
 from aepm.train import ALL_DATASETS, DEFAULT_DATASETS
 from aepm.windows import TokenTrack, track_from_file, track_from_imu
 from fusion.kalman import FusionSettings
-from fusion.offline import KneeSeries, aepm_series, fuse_series, thigh_series
+from fusion.offline import KneeSeries, aepm_series, fuse_series, thigh_in_gait_flags, thigh_series
 from fusion.thigh import ThighRegressor
-from fusion.variance import SourceCalibrations, VarianceModel, calibration_figures, fit_variance
+from fusion.variance import Posture, SourceCalibrations, VarianceModel, calibration_figures, fit_variance
 from imu_pose.datasets import DatasetFile
 from imu_pose.noise import NoiseProfile
 
@@ -127,32 +127,39 @@ def _pooled(series: list[HeldOutSeries], source: str) -> tuple[np.ndarray, np.nd
     return errors, np.concatenate([getattr(s, source).var_deg2 for s in series])
 
 
-def _recording_weights(series: list[HeldOutSeries]) -> np.ndarray:
+def recording_weights(series: list[HeldOutSeries]) -> np.ndarray:
     """Per frame, one over its recording's length: every recording counts alike."""
     return np.concatenate([np.full(len(s.truth_deg), 1.0 / len(s.truth_deg)) for s in series])
 
 
 def fit_from_series(
-    series: list[HeldOutSeries], settings: FusionSettings | None = None
+    series: list[HeldOutSeries], settings: FusionSettings | None = None, posture: bool = False
 ) -> tuple[SourceCalibrations, dict]:
-    """Calibrations and, per source, the held-out figures before and after."""
+    """Calibrations and, per source, the held-out figures before and after. ``posture``: the models
+    read each source's own estimate and the gait flag too (``fusion.variance.VarianceModel``)."""
     settings = settings or FusionSettings()
-    weights = _recording_weights(series)
+    weights = recording_weights(series)
     # The raw sources through the filter: the disagreement each frame's calibration reads.
     raw = [fuse_series(s.aepm, s.thigh, settings, SourceCalibrations()) for s in series]
     disagreement = np.concatenate([f.disagreement_deg2 for f in raw])
+    out_of_gait = ~np.concatenate([thigh_in_gait_flags(s.thigh, np.ones(len(s.truth_deg), bool)) for s in series])
     figures: dict[str, dict] = {}
     fitted: dict[str, VarianceModel] = {}
     for source in ("aepm", "thigh"):
         errors, var = _pooled(series, source)
-        fitted[source] = fit_variance(errors, var, disagreement, weights)
-        figures[source] = _figures(errors, var, fitted[source].apply(var, disagreement), weights)
+        flexion = np.concatenate([getattr(s, source).mean_deg for s in series])
+        seen = Posture(flexion, out_of_gait) if posture else None
+        fitted[source] = fit_variance(errors, var, disagreement, weights, seen)
+        calibrated = fitted[source].apply(var, disagreement, flexion, out_of_gait)
+        figures[source] = _figures(errors, var, calibrated, weights)
     sources_only = SourceCalibrations(aepm=fitted["aepm"], thigh=fitted["thigh"])
     fused = [fuse_series(s.aepm, s.thigh, settings, sources_only) for s in series]
     errors = np.concatenate([f.fused.mean_deg - s.truth_deg for f, s in zip(fused, series, strict=True)])
     var = np.concatenate([f.fused.var_deg2 for f in fused])  # the filter's own: no output model yet
-    fitted["fused"] = fit_variance(errors, var, disagreement, weights)
-    figures["fused"] = _figures(errors, var, fitted["fused"].apply(var, disagreement), weights)
+    flexion = np.concatenate([f.fused.mean_deg for f in fused])
+    seen = Posture(flexion, out_of_gait) if posture else None
+    fitted["fused"] = fit_variance(errors, var, disagreement, weights, seen)
+    figures["fused"] = _figures(errors, var, fitted["fused"].apply(var, disagreement, flexion, out_of_gait), weights)
     figures["mean_nis"] = float(np.mean([f.counters.mean_nis for f in fused]))
     figures["n_recordings"] = len({s.source for s in series})
     figures["by_split"] = _figures_by_split(series, SourceCalibrations(**fitted), settings)
@@ -164,7 +171,7 @@ def _figures_by_split(series: list[HeldOutSeries], calibrations: SourceCalibrati
     by_split: dict[str, dict] = {}
     for split in sorted({s.split for s in series}):
         chosen = [s for s in series if s.split == split]
-        weights = _recording_weights(chosen)
+        weights = recording_weights(chosen)
         truth = np.concatenate([s.truth_deg for s in chosen])
         output = [fuse_series(s.aepm, s.thigh, settings, calibrations) for s in chosen]
         row: dict = {"n_recordings": len({s.source for s in chosen})}

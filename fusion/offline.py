@@ -54,6 +54,15 @@ def thigh_series(model: ThighRegressor, track: TokenTrack, n_frames: int) -> Kne
     return KneeSeries(mean.numpy().astype(float), np.exp(logvar.numpy().astype(float)), in_gait)
 
 
+def thigh_in_gait_flags(thigh: KneeSeries | None, thigh_present: np.ndarray) -> np.ndarray:
+    """(F',) bool: whether the thigh moves as in gait at each frame, as the service's pipeline has
+    it (False where there is no thigh estimate; True throughout for a series without gait flags)."""
+    if thigh is None:
+        return np.zeros(len(thigh_present), bool)
+    flags = np.ones(len(thigh.mean_deg), bool) if thigh.in_gait is None else np.asarray(thigh.in_gait, bool)
+    return flags & thigh_present
+
+
 def fuse_series(
     aepm: KneeSeries | None,
     thigh: KneeSeries | None,
@@ -68,11 +77,12 @@ def fuse_series(
     fusion = CalibratedFusion(settings, calibrations)
     out = np.zeros((3, 2, n))
     status, disagreement = [], np.zeros(n)
+    in_gait = thigh_in_gait_flags(thigh, present[:, 1])
     for k in range(n):
         t_s = k / MODEL_RATE_HZ
         a = SourceEstimate(aepm.mean_deg[k], aepm.var_deg2[k]) if aepm is not None and present[k, 0] else None
         h = SourceEstimate(thigh.mean_deg[k], thigh.var_deg2[k]) if thigh is not None and present[k, 1] else None
-        step = fusion.step(t_s, a, h, thigh is None or thigh.in_gait is None or bool(thigh.in_gait[k]))
+        step = fusion.step(t_s, a, h, bool(in_gait[k]))
         for row, estimate in enumerate((step.aepm, step.thigh)):
             out[row, :, k] = (estimate.mean_deg, estimate.var_deg2) if estimate else (np.nan, np.nan)
         out[2, :, k] = step.fused.angle_deg, step.fused.var_deg2

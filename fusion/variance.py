@@ -27,19 +27,39 @@ NOMINAL = {"coverage_1sigma": 0.683, "coverage_2sigma": 0.954, "mean_z2": 1.0}
 TOLERANCE = {"coverage_1sigma": 0.05, "coverage_2sigma": 0.03, "mean_z2": 0.25}
 
 
+# The posture term reads the source's own estimate over this range (deg): a wrong one far outside
+# it (a diverged filter) must not blow the variance up or down without bound.
+FLEXION_RANGE_DEG = (0.0, 120.0)
+
+
 @dataclass(frozen=True)
 class VarianceModel:
-    """var' = exp(log_scale) · var^var_power · (D + 1)^d_power (deg²), with D the sources' mean
-    squared disagreement (deg²) over the last second; the default returns var itself."""
+    """var' = exp(log_scale + flexion_gain · F / 100 + out_of_gait_gain · G) · var^var_power ·
+    (D + 1)^d_power (deg²), with D the sources' mean squared disagreement (deg²) over the last
+    second, F the source's own estimate (deg, clipped to ``FLEXION_RANGE_DEG``) and G 1 where the
+    thigh does not move as in gait, else 0. The default returns var itself; the two posture gains
+    are 0 unless the fit was asked for them (``fit_variance``'s ``posture``)."""
 
     log_scale: float = 0.0
     var_power: float = 1.0
     d_power: float = 0.0
     missing_d_deg2: float = 0.0  # D when no frame of the last second had both sources
+    flexion_gain: float = 0.0
+    out_of_gait_gain: float = 0.0
 
-    def apply(self, var_deg2: np.ndarray | float, disagreement_deg2: np.ndarray | float) -> np.ndarray | float:
+    def apply(
+        self,
+        var_deg2: np.ndarray | float,
+        disagreement_deg2: np.ndarray | float,
+        flexion_deg: np.ndarray | float,
+        out_of_gait: np.ndarray | bool,
+    ) -> np.ndarray | float:
         d = np.where(np.isfinite(disagreement_deg2), disagreement_deg2, self.missing_d_deg2)
-        return np.exp(self.log_scale) * np.power(var_deg2, self.var_power) * np.power(d + 1.0, self.d_power)
+        log_posture = self.flexion_gain * np.clip(flexion_deg, *FLEXION_RANGE_DEG) / 100.0 + (
+            self.out_of_gait_gain * np.asarray(out_of_gait, float)
+        )
+        return (np.exp(self.log_scale + log_posture) * np.power(var_deg2, self.var_power)
+                * np.power(d + 1.0, self.d_power))  # fmt: skip
 
 
 def _weights(n: int, weights: np.ndarray | None) -> np.ndarray:
@@ -63,11 +83,20 @@ def _coverage_factor(error_deg: np.ndarray, var_deg2: np.ndarray, w: np.ndarray)
     return float(factors[np.argmin([distance(f) for f in factors])])
 
 
+@dataclass(frozen=True)
+class Posture:
+    """What a variance model may read of the posture and the activity, per frame."""
+
+    flexion_deg: np.ndarray  # (N,) the source's own estimate
+    out_of_gait: np.ndarray  # (N,) bool: the thigh does not move as in gait
+
+
 def fit_variance(
     error_deg: np.ndarray,
     var_deg2: np.ndarray,
     disagreement_deg2: np.ndarray,
     weights: np.ndarray | None = None,
+    posture: Posture | None = None,
 ) -> VarianceModel:
     """The model of a source's (or the filter's) variance from its errors where it claims ``var_deg2``.
 
@@ -77,22 +106,30 @@ def fit_variance(
     mean z² closest to a Gaussian's, each in units of its tolerance (``TOLERANCE``). ``weights``:
     per frame, e.g. one over the recording's length so that every recording counts alike, as the
     evaluation's averages do. ``disagreement_deg2`` is NaN where the last second had no frame with
-    both sources; those frames read the weighted mean of the others.
+    both sources; those frames read the weighted mean of the others. With ``posture`` the model
+    reads the source's own estimate and the gait flag too (``VarianceModel``); without, their gains
+    stay 0.
     """
     w = _weights(len(var_deg2), weights)
     error2 = np.asarray(error_deg, float) ** 2
     known = np.isfinite(disagreement_deg2)
     missing = float(np.sum(w[known] * disagreement_deg2[known]) / np.sum(w[known])) if known.any() else 0.0
     d = np.where(known, disagreement_deg2, missing)
-    features = np.column_stack([np.ones(len(d)), np.log(var_deg2), np.log(d + 1.0)])  # (N, 3)
+    columns = [np.ones(len(d)), np.log(var_deg2), np.log(d + 1.0)]
+    if posture is not None:
+        columns += [np.clip(posture.flexion_deg, *FLEXION_RANGE_DEG) / 100.0, np.asarray(posture.out_of_gait, float)]
+    features = np.column_stack(columns)  # (N, 3), or (N, 5) with the posture
 
     def nll(params: np.ndarray) -> float:
         log_var = features @ params
         return float(np.sum(w * (log_var + error2 * np.exp(-log_var))))
 
-    params = minimize(nll, np.array([0.0, 1.0, 0.0]), method="BFGS").x
+    start = np.zeros(features.shape[1])
+    start[1] = 1.0  # var itself
+    params = minimize(nll, start, method="BFGS").x
     factor = _coverage_factor(error_deg, np.exp(features @ params), w)
-    return VarianceModel(float(params[0] + np.log(factor)), float(params[1]), float(params[2]), missing)
+    gains = (float(params[3]), float(params[4])) if posture is not None else (0.0, 0.0)
+    return VarianceModel(float(params[0] + np.log(factor)), float(params[1]), float(params[2]), missing, *gains)
 
 
 def calibration_figures(error_deg: np.ndarray, var_deg2: np.ndarray, weights: np.ndarray | None = None) -> dict:

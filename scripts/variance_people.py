@@ -6,6 +6,7 @@ variance on that person's recordings through the IMU path.
     python scripts/variance_people.py score     # the leave-one-person-out table and the rule's verdict
     python scripts/variance_people.py thigh-series --thigh more   # thigh series of training/thigh-more, -f0-more
     python scripts/variance_people.py score --thigh more           # on the chosen pool: that thigh against the shipped
+    python scripts/variance_people.py score --posture              # on the wider pool: the variance reading the posture
 
 The shipped pool is the calibration people (S11, CMU 16, through the shipped models) and S1
 (through the fold-0 ensemble and ``training/thigh-fold``); the wider pool is the calibration people
@@ -27,7 +28,7 @@ import torch
 from aepm.splits import person_of
 from aepm.weights import load_model
 from aepm.windows import track_from_file, track_from_imu
-from fusion.fit_variance import HeldOutSeries, collect_held_out, fit_from_series
+from fusion.fit_variance import HeldOutSeries, collect_held_out, fit_from_series, recording_weights
 from fusion.kalman import FusionSettings
 from fusion.offline import fuse_series, thigh_series
 from fusion.thigh_training import load_thigh
@@ -79,14 +80,15 @@ def _load(name: str) -> list[HeldOutSeries]:
     return pickle.loads(path.read_bytes())  # written by `collect` above, on this machine
 
 
-def _scored(series: list[HeldOutSeries], pool: list[HeldOutSeries]) -> dict:
-    """The fused estimate of ``series`` (IMU input) with variances fitted on ``pool``."""
-    calibrations, _ = fit_from_series(pool)
+def _scored(series: list[HeldOutSeries], pool: list[HeldOutSeries], posture: bool = False) -> dict:
+    """The fused estimate of ``series`` (IMU input) with variances fitted on ``pool`` (reading the
+    posture too with ``posture``)."""
+    calibrations, _ = fit_from_series(pool, posture=posture)
     settings = FusionSettings()
     imu = [s for s in series if s.input == "imu"]
     fused = [fuse_series(s.aepm, s.thigh, settings, calibrations).fused for s in imu]
     errors = np.concatenate([f.mean_deg - s.truth_deg for f, s in zip(fused, imu, strict=True)])
-    weights = np.concatenate([np.full(len(s.truth_deg), 1.0 / len(s.truth_deg)) for s in imu])
+    weights = recording_weights(imu)
     figures = calibration_figures(errors, np.concatenate([f.var_deg2 for f in fused]), weights)
     rmse = float(np.sqrt(np.sum(weights * errors**2) / np.sum(weights)))
     return {"rmse_deg": rmse, "distance": coverage_distance(figures), **figures}
@@ -109,16 +111,20 @@ def _table(rows: dict[str, dict[str, dict]], column: str) -> tuple[str, dict[str
     return "\n".join(lines), means
 
 
-def _leave_one_person_out(evaluated: dict[str, list[HeldOutSeries]], pools: dict[str, list[HeldOutSeries]]) -> dict:
+def _leave_one_person_out(
+    evaluated: dict[str, list[HeldOutSeries]],
+    pools: dict[str, list[HeldOutSeries]],
+    posture: frozenset[str] = frozenset(),
+) -> dict:
     """Per person of ``evaluated`` (per variant, that person's series), each variant's pool fitted
-    without the person and scored on the person's series of the same variant."""
+    without the person (reading the posture for the variants in ``posture``) and scored on the
+    person's series of the same variant."""
     people = sorted({person(s) for s in next(iter(evaluated.values()))})
     rows = {}
     for who in people:
-        rows[who] = {
-            v: _scored([s for s in evaluated[v] if person(s) == who], [s for s in pools[v] if person(s) != who])
-            for v in pools
-        }
+        mine = {v: [s for s in evaluated[v] if person(s) == who] for v in pools}
+        others = {v: [s for s in pools[v] if person(s) != who] for v in pools}
+        rows[who] = {v: _scored(mine[v], others[v], v in posture) for v in pools}
         print(who, json.dumps({k: round(r["distance"], 2) for k, r in rows[who].items()}), flush=True)
     return rows
 
@@ -132,10 +138,21 @@ def _series_sets(thigh: str) -> tuple[list[HeldOutSeries], list[HeldOutSeries], 
     return _load(f"calibration-{thigh}"), [s for s in fold0 if person(s) == "h36m/S1"], fold0
 
 
-def score(thigh: str | None) -> None:
+def score(thigh: str | None, posture: bool = False) -> None:
     """Without ``thigh``: the shipped pool against the wider one. With it: on the pool that rule
-    chose, the shipped thigh estimator's series against the ``thigh`` variant's."""
-    if thigh is None:
+    chose, the shipped thigh estimator's series against the ``thigh`` variant's. With ``posture``:
+    on the wider pool (shipped), the shipped form of the variance against the one reading the
+    posture too (docs/results/levers.md, "What the variance reads")."""
+    if posture:
+        calibration, _, fold0 = _series_sets("")
+        pools = {"shipped": calibration + fold0, "posture": calibration + fold0}
+        rows = _leave_one_person_out(pools, pools, frozenset({"posture"}))
+        table, means = _table(rows, "variance")
+        candidate, shipped = means["posture"], means["shipped"]
+        ships = (candidate["distance"] < shipped["distance"]
+                 and candidate["rmse_deg"] <= shipped["rmse_deg"] + MAX_RMSE_RISE_DEG)  # fmt: skip
+        name, out = "Posture", "score-posture.json"
+    elif thigh is None:
         calibration, s1, fold0 = _series_sets("")
         pools = {"shipped": calibration + s1, "wider": calibration + fold0}
         rows = _leave_one_person_out({v: calibration + fold0 for v in pools}, pools)
@@ -187,13 +204,14 @@ def main() -> None:
     parser.add_argument("action", choices=("collect", "thigh-series", "score"))
     parser.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
     parser.add_argument("--thigh", help="a thigh variant (training/thigh-<T>, thigh-f0-<T>): more", default=None)
+    parser.add_argument("--posture", action="store_true", help="score: the variance reading the posture too")
     args = parser.parse_args()
     if args.action == "collect":
         collect(require_data_root(args.data))
     elif args.action == "thigh-series":
         thigh_series_of(args.thigh or "more")
     else:
-        score(args.thigh)
+        score(args.thigh, args.posture)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from aepm.left_knee_bias import LeftKneeBias
 from fusion.calibrated import CalibratedFusion, SourceEstimate
 from fusion.kalman import FusionSettings
 from fusion.variance import (
+    Posture,
     SourceCalibrations,
     VarianceModel,
     calibration_figures,
@@ -26,17 +27,56 @@ def test_fit_recovers_a_known_miscalibration():
     disagreement = rng.exponential(50.0, n)
     disagreement[:1000] = np.nan  # frames without both sources
     truth = VarianceModel(np.log(3.0), 0.8, 0.4, missing_d_deg2=50.0)
-    errors = rng.normal(0.0, np.sqrt(truth.apply(claimed, disagreement)))  # what its errors show
+    errors = rng.normal(0.0, np.sqrt(truth.apply(claimed, disagreement, 0.0, False)))  # what its errors show
     fitted = fit_variance(errors, claimed, disagreement)
     assert (fitted.var_power, fitted.d_power) == pytest.approx((0.8, 0.4), abs=0.03)
     assert fitted.missing_d_deg2 == pytest.approx(50.0, rel=0.05)
     before = calibration_figures(errors, claimed)
-    after = calibration_figures(errors, fitted.apply(claimed, disagreement))
+    after = calibration_figures(errors, fitted.apply(claimed, disagreement, 0.0, False))
     assert before["mean_z2"] > 2.0
     assert after["coverage_1sigma"] == pytest.approx(0.683, abs=0.01)
     assert after["coverage_2sigma"] == pytest.approx(0.954, abs=0.01)
     assert after["mean_z2"] == pytest.approx(1.0, abs=0.05)
     assert after["nll"] < before["nll"]
+
+
+def test_the_fit_reads_the_posture_where_the_errors_depend_on_it():
+    # Errors far larger out of gait and at large flexion than the source claims, as in sitting:
+    # the form without the posture cannot tell those frames apart, the one with it recovers both gains.
+    rng = np.random.default_rng(1)
+    n = 200_000
+    claimed = rng.uniform(2.0, 40.0, n)
+    disagreement = rng.exponential(50.0, n)
+    flexion = rng.uniform(-20.0, 140.0, n)  # beyond the clipped range on both sides
+    out_of_gait = rng.random(n) < 0.4
+    truth = VarianceModel(np.log(2.0), 1.0, 0.2, flexion_gain=1.5, out_of_gait_gain=1.0)
+    errors = rng.normal(0.0, np.sqrt(truth.apply(claimed, disagreement, flexion, out_of_gait)))
+    plain = fit_variance(errors, claimed, disagreement)
+    assert (plain.flexion_gain, plain.out_of_gait_gain) == (0.0, 0.0)
+    fitted = fit_variance(errors, claimed, disagreement, posture=Posture(flexion, out_of_gait))
+    assert (fitted.flexion_gain, fitted.out_of_gait_gain) == pytest.approx((1.5, 1.0), abs=0.05)
+    # the frames the plain form covers worst: out of gait at large flexion
+    hard = out_of_gait & (flexion > 90.0)
+    covered = {
+        name: calibration_figures(errors[hard], model.apply(claimed, disagreement, flexion, out_of_gait)[hard])
+        for name, model in (("plain", plain), ("posture", fitted))
+    }
+    assert covered["plain"]["coverage_2sigma"] < 0.85
+    assert covered["posture"]["coverage_2sigma"] == pytest.approx(0.954, abs=0.02)
+
+
+def test_the_posture_terms_change_what_the_filter_publishes_and_round_trip(tmp_path):
+    reads_posture = SourceCalibrations(fused=VarianceModel(0.0, 1.0, 0.0, flexion_gain=1.0, out_of_gait_gain=0.5))
+    path = tmp_path / "variance.json"
+    save_calibrations(reads_posture, {"split": "calibration"}, path)
+    assert load_calibrations(path) == reads_posture
+
+    def published_var(in_gait: bool, angle_deg: float) -> float:
+        fusion = CalibratedFusion(FusionSettings(), reads_posture)
+        return fusion.step(0.0, SourceEstimate(angle_deg, 25.0), None, in_gait).fused.var_deg2
+
+    assert published_var(False, 10.0) == pytest.approx(published_var(True, 10.0) * np.exp(0.5), rel=1e-6)
+    assert published_var(True, 60.0) == pytest.approx(published_var(True, 10.0) * np.exp(0.5), rel=1e-6)
 
 
 def test_calibrations_round_trip_and_bad_files_fail_in_one_line(tmp_path):
@@ -140,3 +180,35 @@ def test_a_fit_over_two_held_out_splits_reports_each_and_covers_both():
     _, alone = fit_from_series(series[:2])  # the calibration subjects by themselves
     assert alone["by_split"]["calibration"]["aepm"]["mean_z2"] > 1.25 * by_split["calibration"]["aepm"]["mean_z2"]
     assert calibrations.aepm != VarianceModel()
+
+
+def test_a_fit_reading_the_posture_widens_the_variance_where_the_thigh_is_out_of_gait():
+    """Recordings whose AEPM errors are three times larger while the thigh is out of gait (as in
+    sitting), where neither source's claim nor their disagreement grows: only the fit asked to read
+    the posture tells those frames apart."""
+    from fusion.fit_variance import HeldOutSeries, fit_from_series
+    from fusion.kalman import FusionSettings
+    from fusion.offline import KneeSeries, fuse_series
+
+    rng = np.random.default_rng(2)
+    t = np.arange(1500) / 50.0
+    series = []
+    for k in range(4):
+        truth = 40.0 + 30.0 * np.sin(2 * np.pi * 0.9 * t + rng.uniform(0, 6))
+        in_gait = (t // 5.0) % 2 == 0  # 5 s in gait, 5 s out, in turn
+        noise = np.convolve(rng.normal(0.0, 4.0, len(t) + 24), np.ones(25) / 5.0, "valid")
+        aepm = KneeSeries(truth + np.where(in_gait, 1.0, 3.0) * noise, np.full(len(t), 9.0))
+        # the thigh estimate as far off as AEPM: their disagreement cannot tell the frames apart
+        thigh = KneeSeries(aepm.mean_deg + rng.normal(0.0, 2.0, len(t)), np.full(len(t), 16.0), in_gait)
+        series.append(HeldOutSeries(f"calibration-{k}", "angles", "calibration", truth, aepm, thigh))
+    plain, _ = fit_from_series(series)
+    reading, _ = fit_from_series(series, posture=True)
+    assert plain.aepm.out_of_gait_gain == 0.0 and reading.aepm.out_of_gait_gain > 1.0  # about log 9
+    out_of_gait = np.concatenate([~s.thigh.in_gait for s in series])
+    errors = np.concatenate([s.aepm.mean_deg - s.truth_deg for s in series])
+    coverage = {}
+    for name, calibrations in (("plain", plain), ("posture", reading)):
+        calibrated = [fuse_series(s.aepm, s.thigh, FusionSettings(), calibrations).aepm for s in series]
+        var = np.concatenate([c.var_deg2 for c in calibrated])
+        coverage[name] = calibration_figures(errors[out_of_gait], var[out_of_gait])["coverage_2sigma"]
+    assert coverage["plain"] < 0.9 and coverage["posture"] == pytest.approx(0.954, abs=0.02)
