@@ -14,6 +14,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from fusion.kalman import FusedEstimate, FusionSettings, KneeFusion
+from fusion.left_stride import LeftStride
 from fusion.variance import SourceCalibrations
 
 
@@ -31,6 +32,7 @@ class FusionStep:
     thigh: SourceEstimate | None
     fused: FusedEstimate
     disagreement_deg2: float  # mean squared AEPM - thigh over the last second; NaN without both
+    left: SourceEstimate | None = None  # the left knee half a stride earlier, calibrated, where used
 
 
 DISAGREEMENT_S = 1.0  # how far back the sources' disagreement is averaged
@@ -41,6 +43,8 @@ class CalibratedFusion:
         self.filter = KneeFusion(settings)
         self.calibrations = calibrations or SourceCalibrations()
         self._disagreements: deque[tuple[float, float]] = deque()  # (t_s, (aepm - thigh)²)
+        # The left knee half a stride earlier: a source only where the calibration has its model.
+        self.left_stride = LeftStride() if self.calibrations.left is not None else None
 
     def _disagreement_deg2(self, t_s: float, aepm: SourceEstimate | None, thigh: SourceEstimate | None) -> float:
         if aepm is not None and thigh is not None:
@@ -61,16 +65,30 @@ class CalibratedFusion:
         return SourceEstimate(raw.mean_deg, var_deg2)
 
     def step(
-        self, t_s: float, aepm: SourceEstimate | None, thigh: SourceEstimate | None, thigh_in_gait: bool = True
+        self,
+        t_s: float,
+        aepm: SourceEstimate | None,
+        thigh: SourceEstimate | None,
+        thigh_in_gait: bool = True,
+        left_knee_deg: float | None = None,
     ) -> FusionStep:
         """Raw estimates for the frame at ``t_s`` (None where a source has none) -> the fused estimate.
-        ``thigh_in_gait``: whether the thigh moves as in gait (``fusion.gait.ThighGaitDetector``)."""
+        ``thigh_in_gait``: whether the thigh moves as in gait (``fusion.gait.ThighGaitDetector``).
+        ``left_knee_deg``: the measured left knee (None: its sensors silent), read where the
+        calibration uses the left-stride source, which then updates the filter in gait."""
+        left = None
+        if self.left_stride is not None:
+            raw = self.left_stride.update(left_knee_deg, None if aepm is None else aepm.mean_deg)
+            left = None if raw is None else SourceEstimate(*raw)
         disagreement = self._disagreement_deg2(t_s, aepm, thigh)
         out_of_gait = not thigh_in_gait
         aepm = self._calibrated("aepm", aepm, disagreement, out_of_gait)
         thigh = self._calibrated("thigh", thigh, disagreement, out_of_gait)
+        left = self._calibrated("left", left, disagreement, out_of_gait)
         if aepm is not None:
             self.filter.update("aepm", t_s, aepm.mean_deg, aepm.var_deg2)
+        if left is not None and thigh_in_gait:
+            self.filter.update("left", t_s, left.mean_deg, left.var_deg2)
         if thigh is not None and (thigh_in_gait or aepm is None):
             self.filter.update("thigh", t_s, thigh.mean_deg, thigh.var_deg2)
         elif thigh is not None:
@@ -80,4 +98,4 @@ class CalibratedFusion:
         var = min(float(model.apply(fused.var_deg2, disagreement, fused.angle_deg, out_of_gait)),
                   self.filter.settings.max_var_deg2)  # fmt: skip
         published = FusedEstimate(fused.t_s, fused.angle_deg, var, fused.status, fused.fresh_sources)
-        return FusionStep(aepm, thigh, published, disagreement)
+        return FusionStep(aepm, thigh, published, disagreement, left)

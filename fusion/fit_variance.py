@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from aepm.evaluate import estimate_track
-from aepm.left_knee_bias import LeftKneeBias, fit_range, with_left_knee_bias
+from aepm.left_knee_bias import LeftKneeBias, fit_range, left_knee_flexion_deg, with_left_knee_bias
 from aepm.model import AEPM
 from aepm.splits import person_fold_files, person_of, split_files
 from aepm.train import ALL_DATASETS, DEFAULT_DATASETS
 from aepm.windows import TokenTrack, track_from_file, track_from_imu
 from fusion.kalman import FusionSettings
+from fusion.left_stride import left_stride_series
 from fusion.offline import KneeSeries, aepm_series, fuse_series, thigh_in_gait_flags, thigh_series
 from fusion.thigh import ThighRegressor
 from fusion.variance import Posture, SourceCalibrations, VarianceModel, calibration_figures, fit_variance
@@ -42,6 +43,7 @@ class HeldOutSeries:
     truth_deg: np.ndarray  # (F',)
     aepm: KneeSeries
     thigh: KneeSeries
+    left_knee_deg: np.ndarray | None = None  # (F',) the measured left knee, for the left-stride source
 
 
 def collect_held_out(
@@ -101,12 +103,14 @@ def held_out_series(
     split: str,
     left_knee_bias: LeftKneeBias | None = None,
 ) -> HeldOutSeries:
-    """One recording's two sources, AEPM's corrected by ``left_knee_bias`` where it is given."""
+    """One recording's two sources, AEPM's corrected by ``left_knee_bias`` where it is given, and
+    the measured left knee on the same frames."""
     estimate = estimate_track(model, track, preset)
     if left_knee_bias is not None:
         estimate = with_left_knee_bias(model, track, preset, estimate, left_knee_bias)
+    left_knee_deg = left_knee_flexion_deg(track, preset)[model.config.n_frames - 1 :]
     return HeldOutSeries(source, input, split, estimate.truth_deg, aepm_series(estimate),
-                         thigh_series(thigh, track, model.config.n_frames))  # fmt: skip
+                         thigh_series(thigh, track, model.config.n_frames), left_knee_deg)  # fmt: skip
 
 
 def with_fitted_range(
@@ -132,11 +136,23 @@ def recording_weights(series: list[HeldOutSeries]) -> np.ndarray:
     return np.concatenate([np.full(len(s.truth_deg), 1.0 / len(s.truth_deg)) for s in series])
 
 
+def _left_stride(series: HeldOutSeries) -> KneeSeries:
+    """The left-stride source's raw series on a recording, as the filter computes it frame by frame."""
+    if series.left_knee_deg is None:
+        raise ValueError(f"{series.source}: no measured left knee collected (collect the series again)")
+    return KneeSeries(*left_stride_series(series.left_knee_deg, series.aepm.mean_deg))
+
+
 def fit_from_series(
-    series: list[HeldOutSeries], settings: FusionSettings | None = None, posture: bool = False
+    series: list[HeldOutSeries],
+    settings: FusionSettings | None = None,
+    posture: bool = False,
+    left_stride: bool = False,
 ) -> tuple[SourceCalibrations, dict]:
     """Calibrations and, per source, the held-out figures before and after. ``posture``: the models
-    read each source's own estimate and the gait flag too (``fusion.variance.VarianceModel``)."""
+    read each source's own estimate and the gait flag too (``fusion.variance.VarianceModel``).
+    ``left_stride``: the left knee half a stride earlier is a third source, its variance fitted on
+    the frames the filter takes it (in gait, with an estimate)."""
     settings = settings or FusionSettings()
     weights = recording_weights(series)
     # The raw sources through the filter: the disagreement each frame's calibration reads.
@@ -152,8 +168,19 @@ def fit_from_series(
         fitted[source] = fit_variance(errors, var, disagreement, weights, seen)
         calibrated = fitted[source].apply(var, disagreement, flexion, out_of_gait)
         figures[source] = _figures(errors, var, calibrated, weights)
-    sources_only = SourceCalibrations(aepm=fitted["aepm"], thigh=fitted["thigh"])
-    fused = [fuse_series(s.aepm, s.thigh, settings, sources_only) for s in series]
+    if left_stride:
+        left = [_left_stride(s) for s in series]
+        mean, var = np.concatenate([x.mean_deg for x in left]), np.concatenate([x.var_deg2 for x in left])
+        errors = mean - np.concatenate([s.truth_deg for s in series])
+        taken = np.isfinite(mean) & ~out_of_gait
+        seen = Posture(mean[taken], out_of_gait[taken]) if posture else None
+        fitted["left"] = fit_variance(errors[taken], var[taken], disagreement[taken], weights[taken], seen)
+        calibrated = fitted["left"].apply(var[taken], disagreement[taken], mean[taken], out_of_gait[taken])
+        figures["left"] = _figures(errors[taken], var[taken], calibrated, weights[taken])
+    sources_only = SourceCalibrations(aepm=fitted["aepm"], thigh=fitted["thigh"], left=fitted.get("left"))
+    lefts = [s.left_knee_deg if left_stride else None for s in series]
+    fused = [fuse_series(s.aepm, s.thigh, settings, sources_only, left_knee_deg=k)
+             for s, k in zip(series, lefts, strict=True)]  # fmt: skip
     errors = np.concatenate([f.fused.mean_deg - s.truth_deg for f, s in zip(fused, series, strict=True)])
     var = np.concatenate([f.fused.var_deg2 for f in fused])  # the filter's own: no output model yet
     flexion = np.concatenate([f.fused.mean_deg for f in fused])
@@ -173,7 +200,9 @@ def _figures_by_split(series: list[HeldOutSeries], calibrations: SourceCalibrati
         chosen = [s for s in series if s.split == split]
         weights = recording_weights(chosen)
         truth = np.concatenate([s.truth_deg for s in chosen])
-        output = [fuse_series(s.aepm, s.thigh, settings, calibrations) for s in chosen]
+        lefts = [s.left_knee_deg if calibrations.left is not None else None for s in chosen]
+        output = [fuse_series(s.aepm, s.thigh, settings, calibrations, left_knee_deg=k)
+                  for s, k in zip(chosen, lefts, strict=True)]  # fmt: skip
         row: dict = {"n_recordings": len({s.source for s in chosen})}
         for source in ("aepm", "thigh", "fused"):
             errors = np.concatenate([getattr(o, source).mean_deg for o in output]) - truth

@@ -34,6 +34,7 @@ class FusedSeries:
     status: np.ndarray  # (F',) str
     counters: FusionCounters
     disagreement_deg2: np.ndarray | None = None  # (F',) as the variance models read it
+    left: KneeSeries | None = None  # calibrated, NaN where it had none; None: the source is not used
 
 
 def aepm_series(estimate: TrackEstimate) -> KneeSeries:
@@ -69,27 +70,34 @@ def fuse_series(
     settings: FusionSettings,
     calibrations: SourceCalibrations,
     present: np.ndarray | None = None,
+    left_knee_deg: np.ndarray | None = None,
 ) -> FusedSeries:
     """Both raw series through the calibrated filter at the model rate. ``present``: (F', 2) bool,
-    whether AEPM and the thigh estimator have an estimate at each frame (default: always)."""
+    whether AEPM and the thigh estimator have an estimate at each frame (default: always).
+    ``left_knee_deg``: (F',) the measured left knee, for a calibration that uses the left-stride
+    source (fusion/left_stride.py); its calibrated series is then the result's ``left``."""
     n = len((aepm or thigh).mean_deg)
     present = np.ones((n, 2), bool) if present is None else present
     fusion = CalibratedFusion(settings, calibrations)
-    out = np.zeros((3, 2, n))
+    if fusion.left_stride is not None and left_knee_deg is None:
+        raise ValueError("this calibration uses the left-stride source: give the measured left knee")
+    out = np.zeros((4, 2, n))
     status, disagreement = [], np.zeros(n)
     in_gait = thigh_in_gait_flags(thigh, present[:, 1])
     for k in range(n):
         t_s = k / MODEL_RATE_HZ
         a = SourceEstimate(aepm.mean_deg[k], aepm.var_deg2[k]) if aepm is not None and present[k, 0] else None
         h = SourceEstimate(thigh.mean_deg[k], thigh.var_deg2[k]) if thigh is not None and present[k, 1] else None
-        step = fusion.step(t_s, a, h, bool(in_gait[k]))
-        for row, estimate in enumerate((step.aepm, step.thigh)):
+        left = None if left_knee_deg is None or np.isnan(left_knee_deg[k]) else float(left_knee_deg[k])
+        step = fusion.step(t_s, a, h, bool(in_gait[k]), left)
+        for row, estimate in enumerate((step.aepm, step.thigh, step.left)):
             out[row, :, k] = (estimate.mean_deg, estimate.var_deg2) if estimate else (np.nan, np.nan)
-        out[2, :, k] = step.fused.angle_deg, step.fused.var_deg2
+        out[3, :, k] = step.fused.angle_deg, step.fused.var_deg2
         status.append(step.fused.status)
         disagreement[k] = step.disagreement_deg2
-    series = [KneeSeries(m, v) for m, v in out]
-    return FusedSeries(*series, np.array(status), fusion.filter.counters, disagreement)
+    aepm_out, thigh_out, left_out, fused_out = (KneeSeries(m, v) for m, v in out)
+    return FusedSeries(aepm_out, thigh_out, fused_out, np.array(status), fusion.filter.counters, disagreement,
+                       left_out if fusion.left_stride is not None else None)  # fmt: skip
 
 
 def _as_estimate(base: TrackEstimate, series: KneeSeries) -> TrackEstimate:

@@ -22,6 +22,7 @@ from scipy.optimize import minimize
 from aepm.left_knee_bias import LeftKneeBias
 
 SOURCES = ("aepm", "thigh", "fused")
+OPTIONAL_SOURCES = ("left",)  # fitted only where asked (fusion/left_stride.py); absent: the source is off
 # What an honest Gaussian variance gives, and the tolerance the system is held to (DESIGN.md).
 NOMINAL = {"coverage_1sigma": 0.683, "coverage_2sigma": 0.954, "mean_z2": 1.0}
 TOLERANCE = {"coverage_1sigma": 0.05, "coverage_2sigma": 0.03, "mean_z2": 0.25}
@@ -154,19 +155,25 @@ class SourceCalibrations:
     aepm: VarianceModel = VarianceModel()
     thigh: VarianceModel = VarianceModel()
     fused: VarianceModel = VarianceModel()
+    # The left knee half a stride earlier (fusion/left_stride.py): None, the source is not used.
+    left: VarianceModel | None = None
     # The correction of AEPM's mean the fit saw (aepm/left_knee_bias.py; None: none). The variances
     # hold for the estimate with it, so whoever applies them applies it too (served_left_knee_bias).
     left_knee_bias: LeftKneeBias | None = None
 
     def of(self, source: str) -> VarianceModel:
-        return getattr(self, source)
+        model = getattr(self, source)
+        if model is None:
+            raise ValueError(f"no variance model of the {source} source: it is not used with this calibration")
+        return model
 
 
 def save_calibrations(calibrations: SourceCalibrations, record: dict, path: str | Path) -> None:
     """The calibrations plus ``record`` (how they were fitted, and the validation figures)."""
     bias = calibrations.left_knee_bias
     payload = {**record, "left_knee_bias": None if bias is None else asdict(bias),
-               "calibrations": {s: asdict(calibrations.of(s)) for s in SOURCES}}  # fmt: skip
+               "calibrations": {s: asdict(getattr(calibrations, s)) for s in SOURCES + OPTIONAL_SOURCES
+                                if getattr(calibrations, s) is not None}}  # fmt: skip
     Path(path).write_text(json.dumps(payload, indent=2, ensure_ascii=False) + "\n")
 
 
@@ -174,7 +181,8 @@ def load_calibrations(path: str | Path) -> SourceCalibrations:
     try:
         payload = json.loads(Path(path).read_text())
         saved, bias = payload["calibrations"], payload.get("left_knee_bias")
-        return SourceCalibrations(**{s: VarianceModel(**saved[s]) for s in SOURCES},
+        optional = {s: VarianceModel(**saved[s]) for s in OPTIONAL_SOURCES if s in saved}
+        return SourceCalibrations(**{s: VarianceModel(**saved[s]) for s in SOURCES}, **optional,
                                   left_knee_bias=None if bias is None else LeftKneeBias(**bias))  # fmt: skip
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{path}: not a variance calibration file ({error})") from None
