@@ -36,6 +36,7 @@ class FusionStep:
 
 
 DISAGREEMENT_S = 1.0  # how far back the sources' disagreement is averaged
+TIME_TOLERANCE_S = 1e-6  # far under a frame (20 ms), far over a time stamp's rounding
 
 
 class CalibratedFusion:
@@ -49,7 +50,9 @@ class CalibratedFusion:
     def _disagreement_deg2(self, t_s: float, aepm: SourceEstimate | None, thigh: SourceEstimate | None) -> float:
         if aepm is not None and thigh is not None:
             self._disagreements.append((t_s, (aepm.mean_deg - thigh.mean_deg) ** 2))
-        while self._disagreements and self._disagreements[0][0] <= t_s - DISAGREEMENT_S:
+        # A frame exactly a second back is out, however its time stamp rounds: the stream's times
+        # (protocol start + k / rate) and the offline ones (k / rate) must drop the same frames.
+        while self._disagreements and self._disagreements[0][0] <= t_s - DISAGREEMENT_S + TIME_TOLERANCE_S:
             self._disagreements.popleft()
         if not self._disagreements:
             return float("nan")

@@ -56,7 +56,7 @@ def _fit_variance(args: argparse.Namespace) -> int:
         held_out += collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split, bias, people)
     if args.fit_range:
         held_out, bias = with_fitted_range(held_out, bias, args.split)
-    calibrations, figures = fit_from_series(held_out, posture=args.posture)
+    calibrations, figures = fit_from_series(held_out, posture=args.posture, left_stride=args.left_stride)
     calibrations = replace(calibrations, left_knee_bias=bias)  # the correction the fit saw, on the file
     out = args.out or default_calibrations(args.sensors)
     record = {
@@ -68,6 +68,7 @@ def _fit_variance(args: argparse.Namespace) -> int:
                    + (" --median" if bias and bias.centre == "median" else "")
                    + (" --fit-range" if args.fit_range else "")
                    + (" --posture" if args.posture else "")
+                   + (" --left-stride" if args.left_stride else "")
                    + (f" --out {out}" if args.out else ""),
         "split": args.split, "inputs": ["angles", "imu"],
         "aepm_weights": {"path": Path(aepm_path).name, "sha256": sha256(aepm_path)},
@@ -147,6 +148,10 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     fit.add_argument(
         "--posture", action="store_true",
         help="each variance reads its source's own estimate and whether the thigh moves as in gait too",
+    )  # fmt: skip
+    fit.add_argument(
+        "--left-stride", action="store_true",
+        help="fit the left knee half a stride earlier as a third source (fusion/left_stride.py) too",
     )  # fmt: skip
     fit.add_argument("--out", type=Path, help="default: fusion/weights/variance-<sensors>.json")
     fit.set_defaults(run=_fit_variance)

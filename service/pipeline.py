@@ -34,7 +34,7 @@ import numpy as np
 
 from aepm.ensemble import AEPMEnsemble
 from aepm.evaluate import MIN_STD_DEG
-from aepm.left_knee_bias import LeftKneeBias, StreamingSymmetry
+from aepm.left_knee_bias import LeftKneeBias, StreamingSymmetry, left_knee_token_index
 from aepm.model import AEPM
 from aepm.serving import AnyPrefix, KneeEstimator, serving_estimator
 from aepm.windows import MODEL_RATE_HZ, flexion_from_knee_token
@@ -79,6 +79,7 @@ class PendingFrame:
     prefix: AnyPrefix | None = None  # AEPM's work on the window's first frames, done before it came
     index: int = -1  # on the model-rate grid; -1 for a prediction between model frames
     thigh_in_gait: bool = False  # whether the thigh moves as in gait (fusion.gait)
+    left_knee_deg: float | None = None  # the measured left knee, for the left-stride source where used
 
 
 class DevicePipeline:
@@ -114,6 +115,8 @@ class DevicePipeline:
         self.thigh = thigh
         sources = ("aepm", "thigh") if thigh else ("aepm",)
         self.fusion = CalibratedFusion(FusionSettings(sources=sources), calibrations)
+        # the measured left knee's token, where the calibration uses the left-stride source
+        self._left_knee = left_knee_token_index(settings.preset) if self.fusion.left_stride is not None else -1
         self.window: deque[np.ndarray] = deque(maxlen=model.config.n_frames)
         self.thigh_window: deque[np.ndarray] = deque(maxlen=thigh.config.n_frames if thigh else 1)
         self.thigh_gait = ThighGaitDetector(GaitSettings(), MODEL_RATE_HZ)
@@ -217,7 +220,12 @@ class DevicePipeline:
                 self.thigh_gait.reset()
             if len(self.thigh_window) == self.thigh_window.maxlen:
                 thigh_window = np.stack(self.thigh_window)
-        return PendingFrame(t_s, window, thigh_window, received_s, prefix, index, thigh_in_gait)
+        left_knee_deg = None
+        if self._left_knee >= 0 and present.get("l_thigh") and present.get("l_shank"):
+            # from the token as AEPM's window holds it (float32), as the offline track does
+            left_token = tokens[self._left_knee].astype(np.float32)[None]
+            left_knee_deg = float(flexion_from_knee_token(left_token, self.settings.preset)[0])
+        return PendingFrame(t_s, window, thigh_window, received_s, prefix, index, thigh_in_gait, left_knee_deg)
 
     def prefix_wanted(self) -> np.ndarray | None:
         """(F-1, T, C) the first frames of the next frame's window, when they are known and their
@@ -259,7 +267,7 @@ class DevicePipeline:
         if aepm is None and thigh is None and not self.publishing:
             return None
         self.publishing = True
-        step = self.fusion.step(frame.t_s, aepm, thigh, frame.thigh_in_gait)
+        step = self.fusion.step(frame.t_s, aepm, thigh, frame.thigh_in_gait, frame.left_knee_deg)
         fused = step.fused
         return KneeEstimate(
             t=frame.t_s, angle_deg=fused.angle_deg, var_deg2=fused.var_deg2, aepm=_message(step.aepm),

@@ -1,12 +1,14 @@
 """The device pipeline, fed message by message, gives the offline evaluation's numbers: AEPM's
 and, with the shipped thigh estimator and variance calibration, the fused estimate's."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
 from aepm.evaluate import estimate_track
-from aepm.left_knee_bias import LeftKneeBias, with_left_knee_bias
+from aepm.left_knee_bias import LeftKneeBias, left_knee_flexion_deg, with_left_knee_bias
 from aepm.model import AEPM
 from aepm.train import TrainSettings
 from aepm.windows import MODEL_RATE_HZ, track_from_imu
@@ -14,7 +16,7 @@ from fusion.kalman import FusionSettings
 from fusion.offline import aepm_series, fuse_series, thigh_series
 from fusion.thigh import ThighEstimator
 from fusion.thigh_training import load_thigh
-from fusion.variance import load_calibrations
+from fusion.variance import VarianceModel, load_calibrations
 from fusion.weights import default_calibrations, default_thigh_weights
 from imu_pose.datasets import describe
 from imu_pose.noise import NOISE_PROFILES
@@ -50,16 +52,24 @@ SYMMETRY_FROM_THE_MEDIAN_RANGED = LeftKneeBias("symmetry", 0.1, range_slope=0.9,
 
 
 @pytest.mark.parametrize(
-    ("temporal_span", "bias"),
-    [(0, None), (7, None), (7, LeftKneeBias("symmetry", 0.1)), (7, SYMMETRY_FROM_THE_MEDIAN_RANGED)],
+    ("temporal_span", "bias", "left_stride"),
+    [
+        (0, None, False),
+        (7, None, False),
+        (7, LeftKneeBias("symmetry", 0.1), False),
+        (7, SYMMETRY_FROM_THE_MEDIAN_RANGED, False),
+        (7, LeftKneeBias("symmetry", 0.1), True),
+    ],
 )
-def test_live_estimates_equal_offline_evaluation(data_root, temporal_span, bias):
+def test_live_estimates_equal_offline_evaluation(data_root, temporal_span, bias, left_stride):
     """With a span model, offline evaluation runs along the track and the stream frame by frame;
     with the left knee's symmetry, the stream's slow mean is the offline one's, and so are its
-    samples' median and the range map. (The stream's
+    samples' median and the range map; with the left-stride source, the stream's measured left knee
+    and its lag are the offline ones, and so is the fused estimate. (The stream's
     starts 1 s before the track's, at the protocol's end: with tau 0.1 s that is forgotten to
     e^-20 of the bias 100 frames on.)"""
-    file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
+    # the left stride needs 2.8 s of history before its first estimate: a longer walk for it
+    file = describe(data_root / ("cmu_bvh/12_02.bvh.gz" if left_stride else "cmu_bvh/07_01.bvh.gz"))
     model = _model("legs4", temporal_span)
     recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
     suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=1)
@@ -74,8 +84,18 @@ def test_live_estimates_equal_offline_evaluation(data_root, temporal_span, bias)
                                         LeftKneeBias("symmetry", 0.1, 0.9, 2.0))  # fmt: skip
             assert np.abs(offline.mean_deg - plain.mean_deg).max() > 1.0  # the median is not the mean
     thigh, calibrations = load_thigh(default_thigh_weights()), load_calibrations(default_calibrations("full"))
+    left_knee_deg = None
+    if left_stride:
+        calibrations = replace(calibrations, left=VarianceModel(log_scale=float(np.log(10.0))))
+        left_knee_deg = left_knee_flexion_deg(track, "legs4")[24:]
     thigh_raw = thigh_series(thigh, track, 25)
-    fused = fuse_series(aepm_series(offline), thigh_raw, FusionSettings(), calibrations).fused
+    offline_fusion = fuse_series(aepm_series(offline), thigh_raw, FusionSettings(), calibrations, None, left_knee_deg)
+    fused = offline_fusion.fused
+    if left_stride:  # the source took part: it estimated, the filter took it in gait, and it counted
+        assert np.isfinite(offline_fusion.left.mean_deg).sum() > 100
+        assert offline_fusion.counters.accepted.get("left", 0) > 50
+        two_sources = fuse_series(aepm_series(offline), thigh_raw, FusionSettings(), replace(calibrations, left=None))
+        assert np.abs(fused.mean_deg - two_sources.fused.mean_deg).max() > 1.0
     settings = PipelineSettings(preset="legs4", left_knee_bias=bias)
     pipeline = DevicePipeline(settings, model, ThighEstimator(thigh), calibrations=calibrations)
     estimates = [e for segment, batch in _batches(suit, 7) for e in pipeline.push(segment, batch)]
@@ -88,18 +108,21 @@ def test_live_estimates_equal_offline_evaluation(data_root, temporal_span, bias)
             if bias is None or k >= 100:
                 assert live[index].aepm.mean_deg == pytest.approx(float(mean_deg), abs=1e-4)
             assert live[index].thigh.mean_deg == pytest.approx(float(thigh_raw.mean_deg[k]), abs=1e-4)
-            if k >= 150:  # the live filter starts before the motion does; 3 s on, that is forgotten
+            # The live filter starts before the motion does; 3 s on, that is forgotten. With the
+            # left stride, the stream's source starts before the track's too: 0.4 s more.
+            if k >= (170 if left_stride else 150):
                 assert live[index].angle_deg == pytest.approx(float(fused.mean_deg[k]), abs=1e-4)
                 assert live[index].var_deg2 == pytest.approx(float(fused.var_deg2[k]), rel=1e-4)
             compared += 1
     assert compared >= len(offline.mean_deg) - 2  # the stream's last frames may end with it
-    # Both of AEPM's paths gave those numbers: most windows were finished from their last frame on
-    # a prefix made beforehand; where a batch completes several frames, the later ones are whole.
-    assert compared / 2 < pipeline.frames_from_prefix < compared
-    # A window model's prefixes are all computed between frames; a span model's frame gives the
-    # next one's, so prefixes are made only after a frame finished whole (here 45 against 73).
-    made, used = pipeline.prefixes_made, pipeline.frames_from_prefix
-    assert made < 0.7 * used if temporal_span else made >= used
+    if not left_stride:  # (AEPM's paths are the same there; the shares below are this walk's)
+        # Both of AEPM's paths gave those numbers: most windows were finished from their last frame
+        # on a prefix made beforehand; where a batch completes several frames, the later ones are whole.
+        assert compared / 2 < pipeline.frames_from_prefix < compared
+        # A window model's prefixes are all computed between frames; a span model's frame gives the
+        # next one's, so prefixes are made only after a frame finished whole (here 45 against 73).
+        made, used = pipeline.prefixes_made, pipeline.frames_from_prefix
+        assert made < 0.7 * used if temporal_span else made >= used
     assert all(e.status in ("ok", "degraded") and np.isfinite(e.angle_deg) for e in estimates)
 
 
