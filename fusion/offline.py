@@ -114,14 +114,16 @@ def estimator_track(
     thigh: KneeSeries | None,
     settings: FusionSettings,
     calibrations: SourceCalibrations,
+    left_knee_deg: np.ndarray | None = None,
 ) -> tuple[TrackEstimate, FusedSeries | None]:
     """What ``estimator`` (aepm, thigh or fused) publishes for a recording, with calibrated variances
-    (which read the thigh estimator's series too: without it, AEPM keeps its own spread)."""
+    (which read the thigh estimator's series too: without it, AEPM keeps its own spread).
+    ``left_knee_deg``: (F',) the measured left knee, for a calibration with the left-stride source."""
     if thigh is None:
         if estimator != "aepm":
             raise ValueError(f"the {estimator} estimator needs the thigh-only estimator's series")
         return aepm, None
-    fused = fuse_series(aepm_series(aepm), thigh, settings, calibrations)
+    fused = fuse_series(aepm_series(aepm), thigh, settings, calibrations, left_knee_deg=left_knee_deg)
     if estimator == "aepm":
         std = np.sqrt(fused.aepm.var_deg2)
         return TrackEstimate(aepm.truth_deg, aepm.samples_deg, aepm.mean_deg, std, aepm.truth_euler_deg,

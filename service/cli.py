@@ -15,7 +15,7 @@ import numpy as np
 
 from aepm.attention import knee_attention, write_attention
 from aepm.evaluate import estimate_track, score
-from aepm.left_knee_bias import with_left_knee_bias
+from aepm.left_knee_bias import left_knee_flexion_deg, with_left_knee_bias
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
 from aepm.train import DEFAULT_DATASETS, TrainSettings, parse_datasets, train
 from aepm.weights import default_weights, load_model, sha256
@@ -167,7 +167,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         if bias is not None:
             aepm = with_left_knee_bias(model, track, args.sensors, aepm, bias)
         thigh_raw = thigh_series(thigh, track, model.config.n_frames) if thigh else None
-        estimate, fused = estimator_track(args.estimator, aepm, thigh_raw, FusionSettings(), calibrations)
+        left_knee_deg = None
+        if calibrations.left is not None:  # the left-stride source reads the measured left knee
+            left_knee_deg = left_knee_flexion_deg(track, args.sensors)[model.config.n_frames - 1 :]
+        estimate, fused = estimator_track(args.estimator, aepm, thigh_raw, FusionSettings(), calibrations,
+                                          left_knee_deg)  # fmt: skip
         scores = score(estimate).as_dict()
         if fused is not None:
             scores["mean_nis"] = fused.counters.mean_nis

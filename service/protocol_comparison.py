@@ -10,6 +10,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from aepm.evaluate import estimate_track, score
+from aepm.left_knee_bias import left_knee_flexion_deg
 from aepm.model import AEPM
 from aepm.windows import track_from_imu
 from fusion.kalman import FusionSettings
@@ -51,8 +52,11 @@ def knee_rmse_deg(file: DatasetFile, preset: str, seed: int, protocol: str, mode
     """The fused flexion RMSE over the recording's frames (the last-frame protocol)."""
     track = track_from_imu(file, preset, NOISE_PROFILES[noise], seed, protocol=protocol)
     aepm = estimate_track(model, track, preset)
+    left_knee_deg = None
+    if calibrations.left is not None:  # the left-stride source reads the measured left knee
+        left_knee_deg = left_knee_flexion_deg(track, preset)[model.config.n_frames - 1 :]
     fused, _ = estimator_track("fused", aepm, thigh_series(thigh, track, model.config.n_frames), FusionSettings(),
-                               calibrations)  # fmt: skip
+                               calibrations, left_knee_deg)  # fmt: skip
     return score(fused).mean_rmse_deg
 
 
