@@ -6,6 +6,7 @@ seed with a short fixed schedule, score it on the fold's people, and print the l
     python scripts/fold_levers.py ensemble --recipes point --seeds 0,1,2 [--serving symmetry-10]
     python scripts/fold_levers.py table [--folds 0]                                 # markdown
     python scripts/fold_levers.py rule [--folds 0]      # the shipping rule applied to the runs there are
+    python scripts/fold_levers.py rule --folds 0,1,2 --serving-folds 0,1   # serving judged on folds 0, 1
     python scripts/fold_levers.py full --recipes R --seeds 0,1   # the chosen recipe, shipped schedule
 
 A run's folder is ``training/levers/<recipe>-f<fold>-s<seed>/``: the trainer's checkpoint (until the
@@ -226,9 +227,11 @@ def _a_last_seed_could_pass(runs: dict, base: dict) -> bool:
     return any(_passes([*a, x / 100], b) for x in range(0, 6001))
 
 
-def rule(folds: list[int]) -> str:
+def rule(folds: list[int], serving_folds: list[int] | None = None) -> str:
     """The rule applied to the runs there are on ``folds`` (several: each seed's figures are its
-    mean over them): each verdict with the figures it rests on."""
+    mean over them): each verdict with the figures it rests on. The serving levers and the ensemble
+    of the chosen recipe are judged on ``serving_folds`` (default ``folds``): those they were scored on."""
+    serving_folds = serving_folds or folds
     named = f"Fold {folds[0]}" if len(folds) == 1 else f"Folds {', '.join(map(str, folds))} (each seed's mean)"
     lines = [f"{named}: training changes against {BASE_RECIPE} (fold figure, mean ± sd over seeds):"]
     kept, undecided = [], []
@@ -270,7 +273,7 @@ def rule(folds: list[int]) -> str:
     served_on = {"symmetry-10": "", "symmetry-10-range": "-symmetry-10", "symmetry-10-median": "-symmetry-10",
                  "symmetry-5-median": "-symmetry-10-median", "symmetry-20-median": "-symmetry-10-median"}  # fmt: skip
     for lever, on in served_on.items():
-        plain, served = _seed_figures(chosen, folds, on), _seed_figures(chosen, folds, f"-{lever}")
+        plain, served = _seed_figures(chosen, serving_folds, on), _seed_figures(chosen, serving_folds, f"-{lever}")
         if len(plain) >= MIN_SEEDS and set(plain) <= set(served):
             lowered = all(served[s]["fold figure"] < plain[s]["fold figure"] for s in plain)
             figure = "fold figure"
@@ -278,13 +281,14 @@ def rule(folds: list[int]) -> str:
             against = f" (against {on[1:]})" if on else ""
             lines.append(f"Serving lever {lever} on its seeds{against}: {changes}: "
                          + ("kept" if lowered else "not kept"))  # fmt: skip
-    for lever in ("", "-symmetry-10"):
-        reports = [ROOT / LEVERS / "ensembles" / f"{chosen}-f{fold}-s01" / f"fold-score{lever}.json" for fold in folds]
-        members = [_seed_figures(chosen, folds, lever).get(s) for s in (0, 1)]
+    for lever in ("", *(f"-{name}" for name in served_on)):
+        reports = [ROOT / LEVERS / "ensembles" / f"{chosen}-f{fold}-s01" / f"fold-score{lever}.json"
+                   for fold in serving_folds]  # fmt: skip
+        members = [_seed_figures(chosen, serving_folds, lever).get(s) for s in (0, 1)]
         if all(r.exists() for r in reports) and all(members):
             mean = statistics.mean(m["fold figure"] for m in members)  # type: ignore[index]
             figure = statistics.mean(lever_figures(r)["fold figure"] for r in reports)
-            served = " with symmetry-10" if lever else ""
+            served = f" with {lever[1:]}" if lever else ""
             lines.append(f"Ensemble of seeds 0, 1{served}: {figure:.2f} against its members' {mean:.2f} "
                          f"(gain {mean - figure:.2f}; ships if > 0.2 and the latency holds)")  # fmt: skip
     return "\n".join(lines)
@@ -297,6 +301,7 @@ def main() -> None:
     parser.add_argument("--folds", default="0")
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--serving", default="", help=f"serving levers to score too: {', '.join(SERVING)}")
+    parser.add_argument("--serving-folds", default="", help="rule: the folds the serving levers are judged on")
     args = parser.parse_args()
     folds = [int(f) for f in args.folds.split(",")]
     if args.action in ("run", "ensemble"):
@@ -306,7 +311,9 @@ def main() -> None:
         act = run if args.action == "run" else ensemble
         act(args.recipes.split(","), folds, [int(s) for s in args.seeds.split(",")], serving)
     elif args.action == "rule":
-        print("\n\n".join(rule(f) for f in ([[fold] for fold in folds] + ([folds] if len(folds) > 1 else []))))
+        serving_folds = [int(f) for f in args.serving_folds.split(",") if f] or None
+        per_fold = [rule([fold]) for fold in folds if serving_folds is None]  # one fold's serving is its own
+        print("\n\n".join([*per_fold, *([rule(folds, serving_folds)] if len(folds) > 1 else [])]))
     elif args.action == "full":
         full(args.recipes.split(","), [int(s) for s in args.seeds.split(",")])
     else:

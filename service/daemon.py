@@ -578,9 +578,15 @@ class Daemon:
                 ):
                     estimate = estimate.model_copy(update={"status": "degraded"})  # a sensor not heard of late
                     device.counters["downgraded_stale_sensor"] += 1
+                payload = estimate.model_dump_json()
+                # Once more, just before it goes: a stop (SIGSTOP, a swapped-out page) during the
+                # fusion above would otherwise send a fresh-looking estimate seconds late.
+                if time.perf_counter() - frame.received_s > max_age_s:
+                    device.counters["frames_skipped_late"] += 1
+                    continue
                 device.counters["published"] += 1
                 device.last_estimate, device.last_published_t_s, device.announced = estimate, estimate.t, True
-            self._publishers[device.name].put(estimate.model_dump_json())
+            self._publishers[device.name].put(payload)
         self._prepare_prefixes(list({id(p): p for _, p, _ in pending}.values()))
 
     def _prepare_prefixes(self, pipelines: list[DevicePipeline]) -> None:
