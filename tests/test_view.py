@@ -36,9 +36,11 @@ def _browser_or_skip():
     return playwright
 
 
-def _paced(bench: LoopbackDaemon, messages: list[ReplayMessage], cut_s: float, silenced_at: list[float]) -> None:
+def _paced(
+    bench: LoopbackDaemon, messages: list[ReplayMessage], cut_s: float, silenced_at: list[float], cut: threading.Event
+) -> None:
     """Send in real time (at SPEED), view1 without its SILENCED sensor from ``cut_s``;
-    ``silenced_at``: the wall time (epoch) its first missing message was due."""
+    ``silenced_at``: the wall time (epoch) its first missing message was due; ``cut`` is set then."""
     started, first_s = time.perf_counter(), messages[0].t_s
     for message in messages:
         if (delay := started + (message.t_s - first_s) / SPEED - time.perf_counter()) > 0:
@@ -46,6 +48,7 @@ def _paced(bench: LoopbackDaemon, messages: list[ReplayMessage], cut_s: float, s
         if message.key == f"kneestream/view1/imu/{SILENCED}" and message.t_s >= cut_s:  # view2 sends on
             if not silenced_at:
                 silenced_at.append(time.time())
+                cut.set()
             continue
         bench.session.put(message.key, message.payload)
 
@@ -57,13 +60,14 @@ def test_the_live_view_plots_updates_and_shows_a_silent_sensor_within_a_second(d
     one = replay_messages("view1", suit, recording, 5)
     other = [ReplayMessage(m.t_s, m.key.replace("/view1/", "/view2/"), m.payload) for m in one]
     silenced_at: list[float] = []
+    cut = threading.Event()
     messages = sorted(one + [m for m in other if "/imu/" in m.key], key=lambda m: m.t_s)
     # as serve runs: with the thigh estimator, which carries on while AEPM has a sensor missing
     thigh = load_thigh(default_thigh_weights())
     bench = LoopbackDaemon(load_model(default_weights("full")), "view1", thigh=thigh, devices=["view1", "view2"])
     session = open_session("peer", [EPHEMERAL_LOOPBACK], [bench.endpoint])
     server = ViewServer(session, ["*"], 0)
-    sender = threading.Thread(target=_paced, args=(bench, messages, cut_s, silenced_at))
+    sender = threading.Thread(target=_paced, args=(bench, messages, cut_s, silenced_at, cut))
     try:
         with playwright_api.sync_playwright() as playwright:
             browser = playwright.chromium.launch_persistent_context(
@@ -88,12 +92,14 @@ def test_the_live_view_plots_updates_and_shows_a_silent_sensor_within_a_second(d
                                    .dataset.live === 'true' &&
                                    document.querySelector('[data-device=view1] .state').dataset.state === 'ok'""",
                                    timeout=10_000)  # fmt: skip
+            # A loaded machine can stall the sender for a moment before the cut, and the view then
+            # rightly shows the sensor silent; what is measured is the time from the cut itself.
+            assert cut.wait(timeout=30), "the sender never reached the cut"
             seen_ms = page.wait_for_function(f"""(() => {{
                 const dot = document.querySelector('[data-device=view1] [data-sensor={SILENCED}]');
                 const state = document.querySelector('[data-device=view1] .state').dataset.state;
                 return dot.dataset.live === 'false' && state === 'degraded' ? Date.now() : false;
             }})""", polling="raf", timeout=30_000).json_value()  # fmt: skip
-            assert silenced_at, "the sender never reached the cut"
             assert seen_ms / 1000 - silenced_at[0] < 1.0  # the issue's "within a second"
             shot = tmp_path / "cockpit.png"
             page.screenshot(path=str(shot))
