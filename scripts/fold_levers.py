@@ -272,6 +272,8 @@ def rule(folds: list[int], serving_folds: list[int] | None = None) -> str:
     # map and the median on the symmetry (they change the symmetry's corrected estimate).
     served_on = {"symmetry-10": "", "symmetry-10-range": "-symmetry-10", "symmetry-10-median": "-symmetry-10",
                  "symmetry-5-median": "-symmetry-10-median", "symmetry-20-median": "-symmetry-10-median"}  # fmt: skip
+    # A chain: a lever is judged only on a serving that was kept; the first not kept ends its branch.
+    kept_serving, serving = {""}, ""
     for lever, on in served_on.items():
         plain, served = _seed_figures(chosen, serving_folds, on), _seed_figures(chosen, serving_folds, f"-{lever}")
         if len(plain) >= MIN_SEEDS and set(plain) <= set(served):
@@ -279,8 +281,15 @@ def rule(folds: list[int], serving_folds: list[int] | None = None) -> str:
             figure = "fold figure"
             changes = ", ".join(f"{plain[k][figure]:.2f} -> {served[k][figure]:.2f}" for k in sorted(plain))
             against = f" (against {on[1:]})" if on else ""
-            lines.append(f"Serving lever {lever} on its seeds{against}: {changes}: "
-                         + ("kept" if lowered else "not kept"))  # fmt: skip
+            if on not in kept_serving:
+                verdict = f"not judged: the chain stopped at {on[1:]}"
+            elif lowered:
+                verdict, serving = "kept", lever
+                kept_serving.add(f"-{lever}")
+            else:
+                verdict = "not kept"
+            lines.append(f"Serving lever {lever} on its seeds{against}: {changes}: {verdict}")
+    lines.append(f"Serving: {serving or 'plain'}.")
     for lever in ("", *(f"-{name}" for name in served_on)):
         reports = [ROOT / LEVERS / "ensembles" / f"{chosen}-f{fold}-s01" / f"fold-score{lever}.json"
                    for fold in serving_folds]  # fmt: skip
