@@ -553,7 +553,9 @@ class Daemon:
         next frame, when it comes, waits for its own part alone. (The model in a thread of its own,
         overlapping the next pass's filters, was slower: 12 against 9 ms p99 for one device, 40
         against 25 for two; the hand-over and the interpreter lock cost more than the overlap gave.)"""
-        samples, following = aepm_samples(self.estimator, [frame for _, _, frame in pending])
+        samples, following = aepm_samples(
+            self.estimator, [frame for _, _, frame in pending], [id(pipeline) for _, pipeline, _ in pending]
+        )
         thigh_windows = [frame.thigh_window for _, _, frame in pending if frame.thigh_window is not None]
         thighs = iter(self.thigh_estimator.estimate_windows(np.stack(thigh_windows))
                       if self.thigh_estimator and thigh_windows else ())  # fmt: skip
@@ -566,6 +568,7 @@ class Daemon:
                 now = time.perf_counter()
                 if now - frame.received_s > max_age_s or device.late_after_stall(frame.t_s, now, max_age_s):
                     device.counters["frames_skipped_late"] += 1  # late is wrong: never published, even as ok
+                    pipeline.hand_on(frame, following.get(k))  # the stream goes on past it
                     continue
                 estimate = pipeline.finish(frame, aepm, thigh, following.get(k))
                 if estimate is None or pipeline is not device.pipeline:

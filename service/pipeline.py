@@ -242,6 +242,12 @@ class DevicePipeline:
         self._prefix = (self.next_frame, prefix)
         self.prefixes_made += 1
 
+    def hand_on(self, frame: PendingFrame, following: AnyPrefix | None) -> None:
+        """Keep a span model's prefix of the next frame's window from ``frame``'s pass, also when
+        the frame itself is not published (too late): the stream goes on a frame's step at a time."""
+        if following is not None:
+            self._prefix = (frame.index + 1, following)
+
     def finish(
         self,
         frame: PendingFrame,
@@ -252,8 +258,7 @@ class DevicePipeline:
         """The frame's estimate from AEPM's (N, C) knee-token samples (None without a window) and the
         thigh estimator's (None without its window); None before the first frame with either.
         ``following``: a span model's prefix of the next frame's window, from this frame's pass."""
-        if following is not None:
-            self._prefix = (frame.index + 1, following)
+        self.hand_on(frame, following)
         aepm = None
         if samples is not None:
             # (N + 1, C): the samples and their mean token, whose flexion is the estimate's mean
@@ -288,27 +293,54 @@ def _message(estimate: RawEstimate | None) -> SourceEstimate | None:
 
 
 def aepm_samples(
-    estimator: KneeEstimator, frames: list[PendingFrame]
+    estimator: KneeEstimator, frames: list[PendingFrame], streams: list[int] | None = None
 ) -> tuple[dict[int, np.ndarray], dict[int, AnyPrefix]]:
     """AEPM's (N, C) samples of every frame with a window, by position in ``frames`` (of any
-    devices), in one pass each: from the window's last frame where its prefix was computed before
-    it came, else from the whole window. With a span model, also each frame's prefix of its next
-    window (for :meth:`DevicePipeline.finish`): past its first window, a stream needs no other."""
+    devices; ``streams``: each frame's device, all one device if None), with each frame's prefix of
+    its next window (for :meth:`DevicePipeline.finish`).
+
+    A window model finishes a frame from its last frame where its prefix was computed before it
+    came, else from the whole window. A span model's frames all go one frame at a time: a frame
+    without a prefix has it computed first, and a frame's pass gives the prefix of its device's
+    next frame in the same list. So a backlog (several frames of a device in one pass, after a
+    stall) costs a frame's step each, not a whole window each (34 against 2.6 ms for an ensemble of
+    two 57-frame models on a slow day), and the service catches up instead of falling further behind."""
     samples: dict[int, np.ndarray] = {}
     following: dict[int, AnyPrefix] = {}
-    nexts = [k for k, f in enumerate(frames) if f.window is not None and f.prefix is not None]
-    wholes = [k for k, f in enumerate(frames) if f.window is not None and f.prefix is None]
-    if nexts:
-        last_frames = np.stack([frames[k].window[-1] for k in nexts])  # type: ignore[index]
-        prefixes = [frames[k].prefix for k in nexts]
-        if estimator.streams:
-            out, after = estimator.stream_frames(last_frames, prefixes)  # type: ignore[arg-type]
-            following.update(zip(nexts, after, strict=True))
-        else:
-            out = estimator.next_frames(last_frames, prefixes)  # type: ignore[arg-type]
-        samples.update(zip(nexts, out, strict=True))
-    if wholes:
-        samples.update(zip(wholes, estimator.batch(np.stack([frames[k].window for k in wholes])), strict=True))  # type: ignore[misc]
+    with_window = [k for k, f in enumerate(frames) if f.window is not None]
+    if not estimator.streams:
+        nexts = [k for k in with_window if frames[k].prefix is not None]
+        wholes = [k for k in with_window if frames[k].prefix is None]
+        if nexts:
+            last_frames = np.stack([frames[k].window[-1] for k in nexts])  # type: ignore[index]
+            out = estimator.next_frames(last_frames, [frames[k].prefix for k in nexts])  # type: ignore[arg-type]
+            samples.update(zip(nexts, out, strict=True))
+        if wholes:
+            samples.update(zip(wholes, estimator.batch(np.stack([frames[k].window for k in wholes])), strict=True))  # type: ignore[misc]
+        return samples, following
+    devices = streams if streams is not None else [0] * len(frames)
+    successor: dict[int, int] = {}  # a frame -> its device's next frame in the list, their windows overlapping
+    latest: dict[int, int] = {}
+    for k in with_window:
+        before = latest.get(devices[k])
+        if before is not None and frames[before].index + 1 == frames[k].index:
+            successor[before] = k
+        latest[devices[k]] = k
+    prefixes: dict[int, AnyPrefix] = {k: p for k in with_window if (p := frames[k].prefix) is not None}
+    # the first frame of each chain without a prefix: its window's first frames, in one pass
+    starts = [k for k in with_window if k not in prefixes and k not in successor.values()]
+    if starts:
+        made = estimator.prefixes(np.stack([frames[k].window[:-1] for k in starts]))  # type: ignore[index]
+        prefixes.update(zip(starts, made, strict=True))
+    ready = sorted(k for k in prefixes if k not in successor.values() or frames[k].prefix is not None)
+    while ready:  # one step of every chain at a time, all devices in one pass
+        last_frames = np.stack([frames[k].window[-1] for k in ready])  # type: ignore[index]
+        out, after = estimator.stream_frames(last_frames, [prefixes[k] for k in ready])  # type: ignore[arg-type]
+        samples.update(zip(ready, out, strict=True))
+        following.update(zip(ready, after, strict=True))
+        chained = [(successor[k], p) for k, p in zip(ready, after, strict=True) if k in successor]
+        ready = [j for j, _ in chained if j not in samples]
+        prefixes.update((j, p) for j, p in chained if j in ready)
     return samples, following
 
 

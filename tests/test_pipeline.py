@@ -24,7 +24,7 @@ from imu_pose.presets import PRESETS
 from imu_pose.recording import load_recording
 from imu_pose.synthetic import synthesize
 from service.messages import ImuBatch
-from service.pipeline import DevicePipeline, PipelineSettings
+from service.pipeline import DevicePipeline, PipelineSettings, aepm_samples
 
 
 def _model(preset: str, temporal_span: int = 0) -> AEPM:
@@ -159,3 +159,50 @@ def test_estimates_at_the_imu_rate_add_predictions_between_the_frames(data_root)
         assert abs(prediction.angle_deg - before.angle_deg) < 10.0
     with pytest.raises(ValueError, match="multiple of 50"):
         DevicePipeline(PipelineSettings(preset="legs4", output_rate_hz=75.0), model)
+
+
+class _CountingEstimator:
+    """The real serving path of a model, counting the windows each of its passes takes."""
+
+    def __init__(self, estimator) -> None:
+        self.estimator, self.streams, self.shape = estimator, estimator.streams, estimator.shape
+        self.whole_windows = self.prefixes_made = self.frame_steps = 0
+
+    def batch(self, windows):
+        self.whole_windows += len(windows)
+        return self.estimator.batch(windows)
+
+    def prefixes(self, prefixes):
+        self.prefixes_made += len(prefixes)
+        return self.estimator.prefixes(prefixes)
+
+    def stream_frames(self, frames, prefixes):
+        self.frame_steps += len(frames)
+        return self.estimator.stream_frames(frames, prefixes)
+
+
+def test_a_backlog_of_two_devices_goes_a_frame_at_a_time_with_the_whole_windows_numbers(data_root):
+    """After a stall, one pass holds many frames of each device: a span model's stream makes one
+    prefix per device and steps each frame from the one before, which equals the whole window's
+    samples (the costly path the backlog took before, which let it fall further behind)."""
+    file = describe(data_root / "cmu_bvh/07_01.bvh.gz")
+    model = _model("legs4", 7)
+    recording = load_recording(file.path, file.format, file.rig, rate_hz=file.rate_hz)
+    pipelines = [DevicePipeline(PipelineSettings(preset="legs4"), model) for _ in range(2)]
+    counted = _CountingEstimator(pipelines[0].estimator)
+    backlog, devices = [], []
+    for device, pipeline in enumerate(pipelines):
+        suit = synthesize(recording, PRESETS["legs4"].segments, noise=NOISE_PROFILES["mems"], seed=device)
+        frames = [f for segment, batch in _batches(suit, 7)[:3000] for f in pipeline.advance(segment, batch, 0.0)]
+        backlog += frames
+        devices += [device] * len(frames)
+    with_window = [k for k, f in enumerate(backlog) if f.window is not None]
+    assert len(with_window) > 200
+    samples, following = aepm_samples(counted, backlog, devices)
+    assert sorted(samples) == with_window and sorted(following) == with_window
+    assert counted.prefixes_made == 2 and counted.frame_steps == len(with_window) and counted.whole_windows == 0
+    whole = pipelines[0].estimator.batch(np.stack([backlog[k].window for k in with_window]))
+    np.testing.assert_allclose(np.stack([samples[k] for k in with_window]), whole, atol=1e-4)
+    # the two devices' walks differ (their noise): a chain never took the other device's prefix
+    first = [next(k for k in with_window if devices[k] == d) for d in (0, 1)]
+    assert not np.allclose(backlog[first[0]].window, backlog[first[1]].window)
