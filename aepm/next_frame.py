@@ -135,9 +135,11 @@ def _next_frame(
     decoders: tuple,
     knee_index: int,
     n_samples: int,
+    centred: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(B, T, C) raw tokens, the cache (L, B·T, H, n, D/H) -> the knee's raw samples (B, N, C),
-    this frame's keys and values (L, B·T, H, D/H)."""
+    this frame's keys and values (L, B·T, H, D/H). ``centred``: a point model's samples, each
+    channel's standardised over the samples (``aepm.model.reparameterise``)."""
     input_mean, input_std, embed_t, embed_b, spatial_pos, temporal_pos, span_bias, encoder_norms = stem
     n_windows, n_tokens, channels = frames.shape
     n_layers, rows, n_heads, n_cached, head_dim = keys.shape
@@ -180,9 +182,17 @@ def _next_frame(
         spread = max(spread / (n_tokens * channels), 1e-6)
         knee = b * n_tokens + knee_index
         sigma = math.exp(0.5 * logvar[knee, 0])
-        for i in range(n_samples):
-            for c in range(channels):
-                sample = mean[knee, c] + sigma * raw[knee, i * channels + c] / spread
+        for c in range(channels):
+            centre, scale = 0.0, spread
+            if centred:  # x̂ᵢ = μ + σ (Sᵢ - S̄) / std(S), this token's and channel's samples
+                for i in range(n_samples):
+                    centre += raw[knee, i * channels + c]
+                centre, square = centre / n_samples, 0.0
+                for i in range(n_samples):
+                    square += (raw[knee, i * channels + c] - centre) ** 2
+                scale = max(math.sqrt(square / (n_samples - 1)), 1e-6)
+            for i in range(n_samples):
+                sample = mean[knee, c] + sigma * (raw[knee, i * channels + c] - centre) / scale
                 out[b, i, c] = sample * input_std[knee_index, c] + input_mean[knee_index, c]
     return out, new_keys, new_values
 
@@ -234,8 +244,9 @@ class NextFrameStep:
         self._spatial, self._temporal = _blocks(model.spatial_blocks), _blocks(model.temporal_blocks)
         self._decoders = (_decoder(model.mean_decoder), _decoder(model.logvar_decoder), _decoder(model.sample_decoder))
         self._knee_index, self._n_samples = config.knee_index, config.n_samples
+        self._centred = config.point_estimate
 
     def __call__(self, frames: np.ndarray, keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, ...]:
         return _next_frame(np.ascontiguousarray(frames, dtype=np.float32), np.ascontiguousarray(keys),
                            np.ascontiguousarray(values), self._stem, self._spatial, self._temporal, self._decoders,
-                           self._knee_index, self._n_samples)  # fmt: skip
+                           self._knee_index, self._n_samples, self._centred)  # fmt: skip

@@ -311,8 +311,9 @@ def stall(code: Path, data_root: Path, stopped_s: float = 3.0) -> dict:
         ]
         status = client.status()[0]
         resumed_s = started + 1.0 + stopped_s
-        figures = {"ok_in_the_second_after": sum(1 for at, e in client.received
-                                                 if resumed_s <= at < resumed_s + 1.0 and e["status"] == "ok"),
+        # AEPM's window refills first (0.5 s for 25 frames, 1.14 s for the shipped full's 57)
+        figures = {"ok_in_the_2_s_after": sum(1 for at, e in client.received
+                                              if resumed_s <= at < resumed_s + 2.0 and e["status"] == "ok"),
                    "ok_later_than_0.6_s": sum(x > 0.6 for x in late), "ok_latest_s": round(max(late), 3),
                    "frames_skipped": status.get("frames_skipped"),
                    "max_latency_ms": round(max(e["latency_ms"] for at, e in client.received if at >= started), 1),

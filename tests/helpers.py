@@ -5,7 +5,14 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from aepm.windows import MODEL_RATE_HZ
 from imu_pose.motion import Motion
+
+
+def window_fill_s(model) -> float:
+    """How long AEPM's window takes to fill with fresh frames after a sensor returns: the model's
+    frames at the model rate (25 frames, 0.5 s; the shipped ``full``'s 57 frames, 1.14 s)."""
+    return model.config.n_frames / MODEL_RATE_HZ
 
 
 def turned_about_vertical(motion: Motion, angle_rad: float) -> Motion:

@@ -75,13 +75,17 @@ def test_a_prefix_then_its_last_frame_equal_the_whole_window(fused, span):
         AEPM(AEPMConfig(causal=False)).next_frame_estimates(windows[:, -1], cache)
 
 
-@pytest.mark.parametrize(("span", "n_heads", "kept"), [(0, 2, 24), (7, 2, 6), (7, 8, 6), (7, 2, 24)])
-def test_the_compiled_next_frame_step_equals_the_models(span, n_heads, kept):
+@pytest.mark.parametrize(
+    ("span", "n_heads", "kept", "point"),
+    [(0, 2, 24, False), (7, 2, 6, False), (7, 8, 6, False), (7, 2, 24, False), (7, 2, 6, True)],
+)
+def test_the_compiled_next_frame_step_equals_the_models(span, n_heads, kept, point):
     """``aepm.next_frame``, the service's step per frame, from raw tokens and the prefix's cache
     (of ``kept`` frames: a span model's may reach past its span): the samples of
-    ``next_frame_estimates`` and the keys and values it appends, to 1e-5."""
+    ``next_frame_estimates`` and the keys and values it appends, to 1e-5; a point model's samples
+    centred on its mean as well (``point``)."""
     torch.manual_seed(6)
-    model = AEPM(AEPMConfig(causal=True, n_heads=n_heads, temporal_span=span)).eval()
+    model = AEPM(AEPMConfig(causal=True, n_heads=n_heads, temporal_span=span, point_estimate=point)).eval()
     with torch.no_grad():
         for parameter in model.parameters():
             parameter.normal_(0.0, 0.3)

@@ -20,6 +20,7 @@ from fusion.weights import default_calibrations, default_thigh_weights
 from imu_pose.datasets import describe
 from service.pipeline import DevicePipeline, PipelineSettings
 from service.scenario import Silence, fused_series, run_scenario, truth_at, walk_suit
+from tests.helpers import window_fill_s
 
 UPPER_BODY = ("sternum", "head", "l_shoulder", "r_shoulder", "l_upper_arm", "r_upper_arm", "l_forearm", "r_forearm")
 SILENT_S = (7.0, 12.0)
@@ -71,10 +72,10 @@ def test_upper_body_silent_degrades_to_the_thigh_estimator_and_recovers(walk, cl
     fused_rmse, thigh_rmse = (_rmse(s.mean_deg[silent] - truth[silent]) for s in (series.fused, series.thigh))
     assert fused_rmse <= 1.05 * thigh_rmse + 0.5, (fused_rmse, thigh_rmse)
     assert np.mean(series.fused.var_deg2[silent]) > 1.5 * np.mean(series.fused.var_deg2[before])
-    recovered = t_s >= end + 1.0
+    recovered = t_s >= end + window_fill_s(walk[2][0]) + 0.5  # AEPM's window refilled, and the filter settled
     assert set(series.status[recovered]) == {"ok"}
     clean_t, clean_truth, clean_series = clean
-    after_clean = clean_t >= end + 1.0
+    after_clean = clean_t >= end + window_fill_s(walk[2][0]) + 0.5
     assert _rmse(series.fused.mean_deg[recovered] - truth[recovered]) <= (
         _rmse(clean_series.fused.mean_deg[after_clean] - clean_truth[after_clean]) + 1.0
     )
@@ -88,7 +89,7 @@ def test_right_thigh_silent_says_no_input_and_recovers(walk, clean):
     # Both sources read the right thigh (AEPM's hip token is pelvis to thigh): nothing is measured.
     assert set(series.status[silent]) == {"no_input"}
     assert series.fused.var_deg2[silent][-1] >= 1.0e3
-    recovered = t_s >= end + 1.0
+    recovered = t_s >= end + window_fill_s(walk[2][0]) + 0.5
     assert set(series.status[recovered]) == {"ok"}
     assert np.max(series.fused.var_deg2[recovered]) < 0.1 * series.fused.var_deg2[silent][-1]
     clean_t, clean_truth, clean_series = clean
@@ -121,15 +122,15 @@ def test_thigh_estimates_stopping_leave_aepm_carrying_on(data_root):
 
 @pytest.mark.parametrize("silent_s", [0.5, 5.0])
 def test_one_sensor_silent_degrades_at_once_and_recovers(walk, clean, silent_s):
-    """The left forearm stops for 0.5 s or 5 s: no frame without it is ``ok``, AEPM is back 0.5 s
-    after its return (a window of frames with every sensor), and the walk's accuracy with it."""
+    """The left forearm stops for 0.5 s or 5 s: no frame without it is ``ok``, AEPM is back a
+    window after its return (its frames with every sensor), and the walk's accuracy with it."""
     start = SILENT_S[0]
     end = start + silent_s
     t_s, truth, series = _run(walk, (Silence(("l_forearm",), start, end),))
     without = (t_s >= start + 0.01) & (t_s < end)  # frames between its last sample and its next
     assert set(series.status[without]) == {"degraded"}
     assert np.all(np.isnan(series.aepm.mean_deg[without]))
-    back = t_s >= end + 0.5 + 0.03
+    back = t_s >= end + window_fill_s(walk[2][0]) + 0.03
     assert set(series.status[back]) == {"ok"}
     clean_t, clean_truth, clean_series = clean
     settled, clean_settled = t_s >= end + 3.0, clean_t >= end + 3.0

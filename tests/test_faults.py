@@ -19,6 +19,7 @@ from service.pipeline import DevicePipeline
 from service.replay import replay_messages, retimed
 from service.scenario import walk_suit
 from service.zenoh_session import open_session
+from tests.helpers import window_fill_s
 
 CUT_S = 8.0  # motion time at which the faults happen
 FAST = {**AS_FAST_AS_POSSIBLE, "input_timeout_s": 0.3}
@@ -165,7 +166,7 @@ def test_a_restarted_router_loses_the_outage_only(walk, clean):
     router.close()
     assert status["frames_skipped"] > 0  # the outage is not published after the fact
     after = [e for e in bench.estimates if e.t >= resume_s and e.status != "no_input"]
-    assert after and _first_ok_after(after, resume_s) <= 0.6  # AEPM's window fills again
+    assert after and _first_ok_after(after, resume_s) <= window_fill_s(walk["model"]) + 0.1  # AEPM's window fills again
     assert all(e.status != "ok" for e in bench.estimates if walk["cut_s"] + 0.2 < e.t < resume_s)
     reference = {round(e.t * 50): e.angle_deg for e in clean}
     late = [e.angle_deg - reference[round(e.t * 50)] for e in after if e.t > resume_s + 2.0 and e.status == "ok"]
@@ -183,7 +184,7 @@ def test_a_sensor_clock_that_jumps_is_put_back(walk, clean, jump_s):
     assert status["counters"]["clock_corrections"] == 1 and "clock_restarts" not in status["counters"]
     estimates = [e for e in bench.estimates if e.status != "no_input"]
     assert all(e.status != "ok" for e in estimates if cut_s + 0.05 < e.t < cut_s + 0.5)
-    assert _first_ok_after(estimates, cut_s) <= 0.5 + 0.1 + 0.5 + 0.1  # held 0.5 s, window 0.5 s
+    assert _first_ok_after(estimates, cut_s) <= 0.5 + 0.1 + window_fill_s(walk["model"]) + 0.1  # held, then a window
     reference = {round(e.t * 50): e.angle_deg for e in clean}
     late = [e.angle_deg - reference[round(e.t * 50)] for e in estimates if e.t > cut_s + 3.0 and e.status == "ok"]
     assert len(late) > 300 and np.sqrt(np.mean(np.square(late))) < 1.0
@@ -206,7 +207,7 @@ def test_a_sensor_clock_that_runs_fast_is_put_back_in_steps(walk, clean):
 
 def test_most_sensors_silent_leave_the_rest_on_the_clock(walk, clean):
     """Eight of twelve sensors stop for 5 s: the other four are not "ahead" of them, no clock moves,
-    and AEPM is back 0.5 s after their return."""
+    and AEPM is back a window after their return."""
     upper = ("sternum", "head", "l_shoulder", "r_shoulder", "l_upper_arm", "r_upper_arm", "l_forearm", "r_forearm")
     cut_s = walk["cut_s"]
     kept = [m for m in walk["messages"] if not (m.key.rsplit("/", 1)[1] in upper and cut_s <= m.t_s < cut_s + 5.0)]
@@ -218,4 +219,4 @@ def test_most_sensors_silent_leave_the_rest_on_the_clock(walk, clean):
     estimates = [e for e in bench.estimates if e.status != "calibrating"]
     silent = [e for e in estimates if cut_s + 0.05 < e.t < cut_s + 5.0]
     assert len(silent) > 200 and {e.status for e in silent} == {"no_input"}  # AEPM alone here: none
-    assert _first_ok_after(estimates, cut_s + 5.0) <= 0.6
+    assert _first_ok_after(estimates, cut_s + 5.0) <= window_fill_s(walk["model"]) + 0.1

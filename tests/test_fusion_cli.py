@@ -3,6 +3,7 @@ with the shipped AEPM, thigh estimator and variance calibration."""
 
 import json
 
+from aepm.weights import default_weights, load_model
 from service.cli import main
 
 
@@ -17,7 +18,8 @@ def test_evaluate_thigh_and_fused_write_reports_with_calibrated_variances(data_r
         assert reports[estimator]["variance"]["calibration"].endswith("variance-full.json")
         assert len(list((tmp_path / estimator).glob("*.png"))) == 1
     aepm, thigh, fused = (reports[e]["overall"] for e in ("aepm", "thigh", "fused"))
-    assert aepm["n_frames"] == thigh["n_frames"] == fused["n_frames"] == 179
+    first_frame = load_model(default_weights("full")).config.n_frames - 1  # AEPM's first window's last
+    assert aepm["n_frames"] == thigh["n_frames"] == fused["n_frames"] == 203 - first_frame  # 06_01 at 50 Hz
     assert thigh["euler3_rmse_deg"] is None and aepm["euler3_rmse_deg"] is not None
     assert thigh["best_rmse_deg"] == thigh["mean_rmse_deg"]  # one estimate: it is its own best
     assert 0.0 < reports["fused"]["mean_nis"] < 11.0

@@ -97,7 +97,7 @@ def test_live_numbers_equal_offline_and_track_the_truth(replayed):
     offline = estimate_track(
         replayed["model"], track_from_imu(replayed["file"], "full", NOISE_PROFILES["mems"], 0), "full"
     )
-    first_s = replayed["suit"].motion_start_s + 24 / MODEL_RATE_HZ
+    first_s = replayed["suit"].motion_start_s + (replayed["model"].config.n_frames - 1) / MODEL_RATE_HZ
     estimates = [KneeEstimate.model_validate_json(line) for line in replayed["lines"]]
     live = {round(e.t * MODEL_RATE_HZ): e for e in estimates if e.status != "no_input"}
     differences = [
