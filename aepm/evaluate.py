@@ -106,6 +106,20 @@ def estimate_track(model: AEPM | AEPMEnsemble, track: TokenTrack, preset: str, b
     )
 
 
+def from_frame(estimate: TrackEstimate, first_frame: int, n_frames: int) -> TrackEstimate:
+    """The estimate scored from the track's frame ``first_frame`` on (0-based), its first being
+    frame ``n_frames - 1``: models of different windows compared on the frames they share."""
+    skip = max(first_frame - (n_frames - 1), 0)
+    if skip >= len(estimate.truth_deg):
+        raise ValueError(f"frame {first_frame} is past the recording's last estimate")
+    euler = estimate.mean_euler_deg
+    return TrackEstimate(
+        truth_deg=estimate.truth_deg[skip:], samples_deg=estimate.samples_deg[:, skip:],
+        mean_deg=estimate.mean_deg[skip:], std_deg=estimate.std_deg[skip:],
+        truth_euler_deg=estimate.truth_euler_deg[skip:], mean_euler_deg=None if euler is None else euler[skip:],
+    )  # fmt: skip
+
+
 def score(estimate: TrackEstimate) -> Scores:
     error = estimate.mean_deg - estimate.truth_deg
     best = np.min(np.abs(estimate.samples_deg - estimate.truth_deg), axis=0)

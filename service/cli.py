@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from aepm.attention import knee_attention, write_attention
-from aepm.evaluate import estimate_track, score
+from aepm.evaluate import estimate_track, from_frame, score
 from aepm.left_knee_bias import left_knee_flexion_deg, with_left_knee_bias
 from aepm.report import build_report, figure_name, markdown_table, plot_track, write_report
 from aepm.train import DEFAULT_DATASETS, TrainSettings, parse_datasets, train
@@ -172,7 +172,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             left_knee_deg = left_knee_flexion_deg(track, args.sensors)[model.config.n_frames - 1 :]
         estimate, fused = estimator_track(args.estimator, aepm, thigh_raw, FusionSettings(), calibrations,
                                           left_knee_deg)  # fmt: skip
-        scores = score(estimate).as_dict()
+        scores = score(from_frame(estimate, args.first_frame, model.config.n_frames)).as_dict()
         if fused is not None:
             scores["mean_nis"] = fused.counters.mean_nis
             nis.append(fused.counters.mean_nis)
@@ -190,6 +190,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         results, estimator=args.estimator, sensors=args.sensors, input=args.input,
         weights={"path": str(weights), "sha256": sha256(weights)},
     )  # fmt: skip
+    report["first_frame"] = max(args.first_frame, model.config.n_frames - 1)
     if thigh:
         report["thigh_weights"] = {"path": str(thigh_path), "sha256": sha256(thigh_path)}
     report["variance"] = {"calibration": None if calibration_path is None else str(calibration_path)}
@@ -312,6 +313,10 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--weights", type=Path, help="default: the shipped model of the preset")
     evaluate.add_argument("--report", type=Path, required=True, help="OUT.json (a .md table goes beside it)")
     evaluate.add_argument("--figures", type=Path, help="folder for the per-file PNGs (default: beside the report)")
+    evaluate.add_argument(
+        "--first-frame", type=int, default=0,
+        help="score from this frame on (0-based; 56: the frames a 57-frame model scores), to compare windows",
+    )  # fmt: skip
     add_evaluate_flags(evaluate)
     add_served_bias_flags(evaluate)
     evaluate.set_defaults(run=_evaluate)

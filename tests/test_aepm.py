@@ -9,7 +9,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from aepm.ensemble import AEPMEnsemble, save_ensemble
-from aepm.evaluate import TrackEstimate, estimate_track, score
+from aepm.evaluate import TrackEstimate, estimate_track, from_frame, score
 from aepm.model import AEPM, AEPMConfig, reparameterise
 from aepm.next_frame import NextFrameStep
 from aepm.reference import reference_forward
@@ -287,6 +287,20 @@ def test_the_paper_codes_measure_averages_each_frames_rms_over_the_three_euler_a
     scores = score(estimate)
     assert scores.euler3_frame_rms_deg == pytest.approx(5 / (2 * np.sqrt(3)))
     assert scores.euler3_rmse_deg == pytest.approx(5 / np.sqrt(6))
+
+
+def test_scoring_from_a_later_frame_drops_the_estimates_before_it():
+    # A 25-frame model's estimates begin at frame 24: from frame 56 on, its first 32 go.
+    truth = np.arange(40.0)
+    estimate = TrackEstimate(
+        truth_deg=truth, samples_deg=np.stack([truth, truth + 2.0]), mean_deg=truth + 1.0, std_deg=np.ones(40),
+        truth_euler_deg=np.zeros((40, 3)), mean_euler_deg=None,
+    )  # fmt: skip
+    later = from_frame(estimate, 56, 25)
+    assert later.truth_deg[0] == 32.0 and later.samples_deg.shape == (2, 8) and later.mean_euler_deg is None
+    assert from_frame(estimate, 0, 25).truth_deg.shape == (40,)  # before the first estimate: all of them
+    with pytest.raises(ValueError, match="frame 64"):
+        from_frame(estimate, 64, 25)
 
 
 def test_flexion_of_knee_tokens_equals_scipys_grood_suntay_angle():
