@@ -460,7 +460,9 @@ class Daemon:
             if watch.discarded > discarded:
                 device.counters["rejected_off_clock"] += watch.discarded - discarded
             return self._on_new_clock(device, batches, item.received_s)
-        dropped = self._inbox.dropped_of(device.name) + device.counters["dropped_overload"]
+        # The drops behind this message (those of newer messages, counted while this pass runs, come
+        # after it: a resync begun on them would be spent on the batches before the gap).
+        dropped = self._inbox.dropped_before_taken_of(device.name) + device.counters["dropped_overload"]
         check_resync(device, item.received_s, dropped, self.preset.segments, self.settings.input_timeout_s)
         batch = device.offsets.corrected(item.segment, batch)  # type: ignore[union-attr]
         if (reason := off_clock(device, item.segment, batch, item.received_s)) is not None:
@@ -512,7 +514,12 @@ class Daemon:
         # A running device moves to another clock only on wall-time evidence (``clock_agreement.may_restart``).
         device.clock = SensorClockWatch(self.preset.segments, RESTART_SPAN_S, config.imu_rate_hz, RESTART_SPAN_S)
         pending = []
-        for segment, batch in batches:
+        for k, (segment, batch) in enumerate(batches):
+            if device.pipeline is None:
+                # An earlier batch's calibration was refused (``_advance``): the rest of the batches
+                # handed on with it were part of it, and the protocol starts again with the next messages.
+                device.counters["rejected_calibration_refused"] += len(batches) - k
+                break
             pending += self._advance(device, segment, batch, received_s)
         return pending
 

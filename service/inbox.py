@@ -31,6 +31,9 @@ class Inbox:
         self._ready = threading.Condition()
         self._closed = False
         self.dropped: Counter[str] = Counter()  # per known device ("" for the rest)
+        # ``dropped`` as the last ``take`` left it: each of these drops came before every message
+        # that take returned, and none of the later ones did (they are of newer messages).
+        self.dropped_before_taken: Counter[str] = Counter()
 
     def put(self, item: Inbound) -> None:
         with self._ready:
@@ -55,6 +58,7 @@ class Inbox:
             oldest_s = time.perf_counter() - self._max_age_s
             while self._items and self._items[0].received_s < oldest_s:
                 self._drop(self._items.popleft())
+            self.dropped_before_taken = self.dropped.copy()
             return [self._items.popleft() for _ in range(min(max_items, len(self._items)))]
 
     def close(self) -> None:
@@ -71,6 +75,12 @@ class Inbox:
     def __len__(self) -> int:
         with self._ready:
             return len(self._items)
+
+    def dropped_before_taken_of(self, device: str) -> int:
+        """A device's drops that came before the messages of the last ``take`` (the worker's pass):
+        what lies behind the messages it now reads, not the drops among newer ones since."""
+        with self._ready:
+            return self.dropped_before_taken[device]
 
     def dropped_of(self, device: str) -> int:
         with self._ready:

@@ -8,6 +8,7 @@ One 20 s stretch of Human3.6M S5 walking (a synthetic suit) is cut at 8 s of mot
 
 import json
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from service.messages import KneeEstimate
 from service.pipeline import DevicePipeline
 from service.replay import replay_messages, retimed
 from service.scenario import walk_suit
+from service.traffic import messages_accounted
 from service.zenoh_session import open_session
 from tests.helpers import window_fill_s
 
@@ -145,8 +147,39 @@ def test_a_restarted_daemon_without_a_kept_calibration_never_says_ok(walk):
     bench.send(after)
     status = bench.close()
     assert status["counters"]["rejected_calibration_refused"] >= 1
+    # a refusal among the batches the clock agreement hands on at once is no defect: the rest of
+    # them belong to the refused calibration, and every message is told of once
+    assert "internal_errors" not in status["counters"] and "internal_errors" not in status["daemon"]["counters"]
+    assert messages_accounted(status["counters"]) == len([m for m in after if "/imu/" in m.key])
     # calibrating while it sends, and no_input once it has gone quiet (the heartbeat): never an angle
     assert {e.status for e in bench.estimates} == {"calibrating", "no_input"}
+
+
+def test_a_hub_restarted_mid_walk_is_refused_a_calibration_without_a_defect(walk):
+    """The hub restarts while the wearer walks: its clock starts from 0 again, on motion. The
+    sensors agree on the new clock and hand on half a second of batches at once; the calibration
+    on them is refused (no still pose), and the batches after the refused one belong to it: no
+    defect, every message told of once, and never an angle as ok on the new clock."""
+    cut_s = walk["cut_s"]
+    before = [m for m in walk["messages"] if m.t_s < cut_s]
+
+    def from_zero(message):  # the restarted hub's clock: the walk's time less cut_s
+        body = json.loads(message.payload)
+        body["t"] = [t - cut_s for t in body["t"]]
+        return replace(message, t_s=message.t_s - cut_s, payload=json.dumps(body))
+
+    after = [from_zero(m) for m in walk["messages"] if m.t_s >= cut_s and "/imu/" in m.key]
+    bench = _bench(walk["model"])
+    bench.send(before)
+    time.sleep(0.6)  # the old clock's sensors fall silent, as a hub's do when it restarts
+    n_before = len(bench.estimates)
+    bench.send(after, speed=8.0)  # in time: the new clock must hold for RESTART_SPAN_S of wall time
+    status = bench.close()
+    counters = status["counters"]
+    assert counters["clock_restarts"] == 1 and counters["rejected_calibration_refused"] >= 1
+    assert "internal_errors" not in counters and "internal_errors" not in status["daemon"]["counters"]
+    assert messages_accounted(counters) == len([m for m in before + after if "/imu/" in m.key])
+    assert "ok" not in {e.status for e in bench.estimates[n_before:]}
 
 
 def test_a_restarted_router_loses_the_outage_only(walk, clean):

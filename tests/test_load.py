@@ -1,4 +1,4 @@
-"""Load: a burst of 10x the message rate into a real daemon, and the inbox that bounds it."""
+"""Load: a burst of 10x the message rate into a real daemon that stands still a while, and the inbox that bounds it."""
 
 import time
 
@@ -37,14 +37,33 @@ def test_the_inbox_drops_the_oldest_first_and_counts_them():
     assert served.dropped == {"": 100, "a": 1}
     served.release("a")
     assert served.dropped == {"": 101}
+    # a drop while the worker reads a pass is of a newer message: behind the next pass, not this one
+    reading = Inbox(max_messages=2)
+    for k in range(2):
+        reading.put(Inbound("imu", "a", "pelvis", str(k).encode(), float(k)))
+    assert [item.payload for item in reading.take(0.0, 1)] == [b"0"]
+    for k in (2, 3):
+        reading.put(Inbound("imu", "a", "pelvis", str(k).encode(), float(k)))  # 3 drops 1
+    assert reading.dropped_of("a") == 1 and reading.dropped_before_taken_of("a") == 0
+    assert [item.payload for item in reading.take(0.0, 10)] == [b"2", b"3"]
+    assert reading.dropped_before_taken_of("a") == 1
 
 
 def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_root):
-    r = burst(data_root, f"tcp/127.0.0.1:{_free_port()}", max_queued=2000)
-    counters = r["status"]["counters"]
-    assert r["rate_per_s"] > 5 * 240  # a burst indeed: 240 messages/s is this suit's real time
+    # The worker stands still for 1 s in the middle (as a process does when the machine's other work
+    # takes its core): the drops then do not depend on this machine's speed. Without it, since the
+    # live path got faster (2026-12-24), a 2-core machine keeps up with the burst and drops nothing.
+    # Four devices at once: their messages interleave in the inbox, and drops fall among newer
+    # messages while the worker reads older ones.
+    r = burst(data_root, f"tcp/127.0.0.1:{_free_port()}", max_queued=2000, devices=4, stall_s=1.0)
+    counters = r["counters"]
+    assert r["rate_per_s"] > 5 * 4 * 240  # a burst indeed: 240 messages/s is one suit's real time
     assert counters["dropped_overload"] > 0 and counters["accepted"] > 0 and r["queued_max"] <= 2000
     assert messages_accounted(counters) == r["sent"]  # all told of, each once
+    # A gap left by drops is no clock of a sensor's own: nothing ahead, no clock moved, no recalibration
+    # (the resync after drops was once spent on the batches before the gap, not after it)
+    moved = ("rejected_ahead", "clock_corrections", "clock_restarts", "internal_errors")
+    assert not {k: counters[k] for k in moved if counters.get(k)}
     before_mb, peak_mb, _ = r["rss_mb"]
     assert peak_mb - before_mb < 300  # the inbox holds 2000 messages of 1.5 kB
     assert r["status_reply_s"] < 2.0  # the daemon answers while it drowns
