@@ -369,7 +369,10 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             },
             checkpoint_path,
         )  # fmt: skip
-    summary = {**state, "run_dir": str(run_dir), "this_session_s": time.perf_counter() - started}
+    # The settings too: a finished run keeps its summary in place of the checkpoint, and its card
+    # (scripts/ship_weights.py) reads how it was made from here.
+    summary = {**state, "run_dir": str(run_dir), "this_session_s": time.perf_counter() - started,
+               "settings": _comparable(settings)}  # fmt: skip
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 

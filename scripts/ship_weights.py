@@ -38,13 +38,20 @@ RULE_HEADING = "## The shipping rule"
 
 
 def member_command(run_dir: Path, settings: dict) -> str:
-    """How the run was made: a recipe of scripts/fold_levers.py on the shipped schedule
-    (``training/<recipe>-s<seed>``) by its exact command, any other by its preset and seed."""
-    recipe, _, seed = run_dir.name.rpartition("-s")
-    if recipe in RECIPES and seed.isdigit() and int(seed) == settings["seed"]:
-        flags = " ".join(full_command(recipe, int(seed)))
-        return (f"python scripts/fold_levers.py full --recipes {recipe} --seeds {seed}, i.e. kneestream train "
-                f"{flags} (resumed across sessions with the same command)")  # fmt: skip
+    """How the run was made: a recipe of scripts/fold_levers.py on the shipped schedule by its exact
+    command (``training/<recipe>-s<seed>``, or a rerun of it in ``training/<recipe>-<tag>-s<seed>``),
+    any other by its preset and seed."""
+    name, _, seed = run_dir.name.rpartition("-s")
+    # The longest recipe name first: point-gait-cycle-16 is a rerun of point-gait-cycle, not of point.
+    recipe = next((r for r in sorted(RECIPES, key=len, reverse=True) if name == r or name.startswith(r + "-")), None)
+    if recipe is not None and seed.isdigit() and int(seed) == settings["seed"]:
+        flags = full_command(recipe, int(seed))
+        how = f"python scripts/fold_levers.py full --recipes {recipe} --seeds {seed}, i.e. kneestream train"
+        if name != recipe:
+            flags[-1] = run_dir.as_posix()
+            how = (f"python scripts/fold_levers.py full --recipes {recipe} --seeds {seed}'s command in another "
+                   "run dir: kneestream train")  # fmt: skip
+        return f"{how} {' '.join(flags)} (resumed across sessions with the same command)"
     return (f"kneestream train --sensors {settings['preset']} --seed {settings['seed']} --run-dir "
             f"{run_dir.as_posix()} (the flags below; resumed across sessions with the same command)")  # fmt: skip
 
