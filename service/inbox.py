@@ -34,6 +34,7 @@ class Inbox:
         # ``dropped`` as the last ``take`` left it: each of these drops came before every message
         # that take returned, and none of the later ones did (they are of newer messages).
         self.dropped_before_taken: Counter[str] = Counter()
+        self._dropped_since_take = False  # whether ``dropped`` moved since the last snapshot
 
     def put(self, item: Inbound) -> None:
         with self._ready:
@@ -44,11 +45,13 @@ class Inbox:
 
     def _drop(self, item: Inbound) -> None:
         self.dropped[item.device if self._known(item.device) else ""] += 1
+        self._dropped_since_take = True
 
     def release(self, device: str) -> None:
         """A device no longer served: its drops go on the rest's count, so that totals add up."""
         with self._ready:
             self.dropped[""] += self.dropped.pop(device, 0)
+            self._dropped_since_take = True
 
     def take(self, timeout_s: float, max_items: int) -> list[Inbound]:
         """Up to ``max_items`` waiting messages, oldest first, waiting at most ``timeout_s`` for one."""
@@ -58,7 +61,10 @@ class Inbox:
             oldest_s = time.perf_counter() - self._max_age_s
             while self._items and self._items[0].received_s < oldest_s:
                 self._drop(self._items.popleft())
-            self.dropped_before_taken = self.dropped.copy()
+            # Copied only when it moved: a pass without drops (the common case) copies nothing.
+            if self._dropped_since_take:
+                self.dropped_before_taken = self.dropped.copy()
+                self._dropped_since_take = False
             return [self._items.popleft() for _ in range(min(max_items, len(self._items)))]
 
     def close(self) -> None:

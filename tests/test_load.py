@@ -47,6 +47,14 @@ def test_the_inbox_drops_the_oldest_first_and_counts_them():
     assert reading.dropped_of("a") == 1 and reading.dropped_before_taken_of("a") == 0
     assert [item.payload for item in reading.take(0.0, 10)] == [b"2", b"3"]
     assert reading.dropped_before_taken_of("a") == 1
+    # the pass's count is its own, not the live one: later drops show from the next pass on
+    for k in (4, 5, 6):
+        reading.put(Inbound("imu", "a", "pelvis", str(k).encode(), float(k)))  # 6 drops 4
+    assert reading.dropped_of("a") == 2 and reading.dropped_before_taken_of("a") == 1
+    assert [item.payload for item in reading.take(0.0, 1)] == [b"5"]
+    assert reading.dropped_before_taken_of("a") == 2
+    assert [item.payload for item in reading.take(0.0, 1)] == [b"6"]  # a pass without drops
+    assert reading.dropped_before_taken_of("a") == 2
 
 
 def test_a_burst_is_dropped_oldest_first_counted_and_memory_stays_bounded(data_root):
