@@ -37,7 +37,10 @@ def off_clock(device: DeviceState, segment: str, batch: ImuBatch, received_s: fl
     if others and batch.t[-1] > max(others) + MAX_AHEAD_S:
         return "future"
     if segment not in device.resyncing:
-        lead = SensorOffsets.lead_s(segment, batch, last_t_s)
+        # The sensors not heard again since the drops or the silence are no reference: their newest
+        # samples are from before the gap, and a sensor back first would be "ahead" of them all.
+        heard_again = {s: t for s, t in last_t_s.items() if s not in device.resyncing}
+        lead = SensorOffsets.lead_s(segment, batch, heard_again)
         if lead is not None and lead > LEAD_TOLERANCE_S:
             return "ahead"
     return None
@@ -46,8 +49,9 @@ def off_clock(device: DeviceState, segment: str, batch: ImuBatch, received_s: fl
 def check_resync(device: DeviceState, received_s: float, dropped: int, segments: tuple[str, ...],
                  input_timeout_s: float) -> None:  # fmt: skip
     """After messages dropped (``dropped``: the device's drops so far) or a silence of the device,
-    every sensor's next batch is taken as it comes (no "ahead" check): they come back one after
-    the other, each ahead of the rest."""
+    every sensor's next batch is taken as it comes (no "ahead" check), and a sensor is held to
+    the others' clock only by those heard again since: they come back one after the other, each
+    ahead of the rest, and the first back may send several batches before the next is."""
     if dropped != device.dropped_seen or received_s - device.last_heard_s > input_timeout_s:
         device.resyncing = set(segments)
         device.dropped_seen = dropped

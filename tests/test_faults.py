@@ -253,3 +253,20 @@ def test_most_sensors_silent_leave_the_rest_on_the_clock(walk, clean):
     silent = [e for e in estimates if cut_s + 0.05 < e.t < cut_s + 5.0]
     assert len(silent) > 200 and {e.status for e in silent} == {"no_input"}  # AEPM alone here: none
     assert _first_ok_after(estimates, cut_s + 5.0) <= window_fill_s(walk["model"]) + 0.1
+
+
+def test_the_sensor_back_first_after_a_silence_is_not_ahead_of_those_not_back(walk):
+    """Every sensor falls silent for 1 s of motion (and over the input timeout of wall time); the
+    right thigh is back first and sends two batches before any other sensor is back. The sensors
+    not heard again are no reference: nothing is refused as "ahead", no clock moves."""
+    cut_s = walk["cut_s"]
+    before = [m for m in walk["messages"] if m.t_s < cut_s]
+    after = [m for m in walk["messages"] if m.t_s >= cut_s + 1.0]
+    thigh_first = [m for m in after if m.key.endswith("/r_thigh")][:2]
+    after = thigh_first + [m for m in after if m not in thigh_first]
+    bench = _bench(walk["model"])
+    bench.send(before)
+    bench.send(after)  # send waits until the daemon has been still for 0.5 s: a silence of the device
+    status = bench.close()
+    moved = [k for k in status["counters"] if k.startswith(("rejected_", "clock_"))]
+    assert moved == [] and status["counters"]["accepted"] == len(before) + len(after)
