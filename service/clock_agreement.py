@@ -39,7 +39,9 @@ def off_clock(device: DeviceState, segment: str, batch: ImuBatch, received_s: fl
     if segment not in device.resyncing:
         # The sensors not heard again since the drops or the silence are no reference: their newest
         # samples are from before the gap, and a sensor back first would be "ahead" of them all.
-        heard_again = {s: t for s, t in last_t_s.items() if s not in device.resyncing}
+        heard_again = (
+            last_t_s if not device.resyncing else {s: t for s, t in last_t_s.items() if s not in device.resyncing}
+        )  # (no copy on the common path: every batch of a running device comes here)
         lead = SensorOffsets.lead_s(segment, batch, heard_again)
         if lead is not None and lead > LEAD_TOLERANCE_S:
             return "ahead"
