@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
+from aepm.flexion_balance import FlexionBalance
 from aepm.mirror import mirror_windows
 from aepm.model import AEPM, AEPMConfig
 from aepm.perturbation import TokenPerturbation
@@ -112,6 +113,9 @@ class TrainSettings:
     # A sequence's first 24 frames see less than a window, as a window's first frames do; their
     # weight against ``last_frame_weight`` for each frame that sees a whole window.
     early_frame_weight: float = 1.0
+    # 0: every frame's error weighs alike. p > 0: each frame's error weighs (smoothed density of its
+    # true flexion over the training frames) ** -p, the mean frame one (aepm/flexion_balance.py).
+    flexion_balance: float = 0.0
 
     def model_config(self) -> AEPMConfig:
         return AEPMConfig(
@@ -163,15 +167,19 @@ def window_loss(
     best_of_n: bool,
     inputs: torch.Tensor | None = None,
     per_frame: bool = False,
+    balance: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Stage one or two loss of a batch of raw windows (B, F, T, C), read from ``inputs`` (the
     windows perturbed) where given. ``per_frame``: each frame is a window's last (a span model's
-    sequence), and best-of-N picks the best sample per frame, not per window."""
+    sequence), and best-of-N picks the best sample per frame, not per window. ``balance`` (B, F):
+    each frame's weight by its true flexion (aepm/flexion_balance.py)."""
     if model.config.point_estimate:
-        return point_loss(model, windows, weights, inputs)
+        return point_loss(model, windows, weights, inputs, balance)
     target = _normalised_target(model, windows)
     estimates = model.estimates(model.normalise(windows if inputs is None else inputs))  # (B, N, F, T, C)
     errors = ((estimates - target[:, None]) ** 2 * weights).sum(dim=(3, 4))  # (B, N, F)
+    if balance is not None:
+        errors = errors * balance[:, None, :]
     if not per_frame:
         errors = errors.sum(dim=2, keepdim=True)  # (B, N, 1): the window is one estimate
     if best_of_n:
@@ -185,15 +193,21 @@ POINT_NLL_WEIGHT = 0.1
 
 
 def point_loss(
-    model: AEPM, windows: torch.Tensor, weights: torch.Tensor, inputs: torch.Tensor | None = None
+    model: AEPM,
+    windows: torch.Tensor,
+    weights: torch.Tensor,
+    inputs: torch.Tensor | None = None,
+    balance: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """A point model's loss: the weighted squared error of μ over every token (the published
     estimate is μ) plus the Gaussian negative log-likelihood of the knee's error under σ², the
-    error held fixed, so that σ learns the error's size without moving μ."""
+    error held fixed, so that σ learns the error's size without moving μ. ``balance`` (B, F)
+    weighs the squared error only: σ still learns the error of every frame as it comes."""
     target = _normalised_target(model, windows)
     mean, logvar, _ = model(model.normalise(windows if inputs is None else inputs))  # (B, F, T, C), (B, F, T, 1)
     squared = (mean - target) ** 2
-    accuracy = (squared * weights).sum(dim=(1, 2, 3)).mean()
+    weighted = squared * weights if balance is None else squared * weights * balance[:, :, None, None]
+    accuracy = weighted.sum(dim=(1, 2, 3)).mean()
     knee = model.config.knee_index
     frame_weights = weights[:, knee, 0] / weights[:, knee, 0].sum()  # (F,)
     knee_logvar = logvar[..., knee, 0]  # (B, F), one variance for the token's C channels
@@ -273,6 +287,10 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         if settings.ema_decay else None
     )  # fmt: skip
     weights = loss_weights(config, settings)
+    balance = (
+        FlexionBalance.fit(np.concatenate([t.knee_flexion_deg for t in train_tracks]), settings.flexion_balance)
+        if settings.flexion_balance else None
+    )  # fmt: skip
     perturbation = TokenPerturbation()
     state = {"epoch": 0, "best_rmse_deg": math.inf, "best_epoch": -1, "wall_s": 0.0}
     if checkpoint_path.exists():
@@ -327,7 +345,12 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
                 if settings.perturb_inputs else None
             )  # fmt: skip
             per_frame = bool(settings.sequence_frames)
-            loss = window_loss(model, torch.from_numpy(windows), weights, best_of_n, inputs, per_frame)
+            # read from the (possibly mirrored) windows' own knee: a mirrored window's truth is the left knee
+            frame_balance = None
+            if balance is not None:
+                flexion_deg = flexion_from_knee_token(windows[:, :, config.knee_index], settings.preset)  # (B, F)
+                frame_balance = torch.from_numpy(balance(flexion_deg))
+            loss = window_loss(model, torch.from_numpy(windows), weights, best_of_n, inputs, per_frame, frame_balance)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if settings.grad_clip:

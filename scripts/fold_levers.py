@@ -44,6 +44,12 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
     "point": ("+ more people, μ trained for accuracy, σ² by likelihood", [*SPAN_7, "--point-estimate"]),
     # The two levers ahead on fold 0 together (docs/results/levers.md).
     "point-gait-cycle": ("+ more people, point estimate, 57-frame context", [*GAIT_CYCLE, "--point-estimate"]),
+    # On the recipe kept over three folds: each frame's error weighed by how rare its true flexion is
+    # in the training frames (aepm/flexion_balance.py), against the estimate's pull toward common angles.
+    "point-gait-cycle-balanced": (
+        "point-gait-cycle, each frame's error weighed by its flexion's rarity (power 0.5)",
+        [*GAIT_CYCLE, "--point-estimate", "--flexion-balance", "0.5"],
+    ),
     # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
     # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
     # people show (the estimate's 5th percentile 17-23 deg where the truth's is 2-12).
@@ -198,10 +204,14 @@ def table(folds: list[int]) -> str:
     return "\n".join(lines)
 
 
-# The shipping rule's comparisons (docs/results/levers.md): each training change against the base
-# recipe, on the same frames (a 57-frame model scores from frame 56: the base's from-56 reports).
+# The shipping rule's comparisons (docs/results/levers.md): each training change against its base
+# recipe, on the same frames (a 57-frame model scores from frame 56: a 25-frame base's from-56
+# reports). The changes on the recipe kept over three folds are judged against it.
 BASE_RECIPE = "more-people"
-RULE_CANDIDATES = {"point": "", "gait-cycle": "-from-56", "point-gait-cycle": "-from-56"}
+RULE_CANDIDATES = {
+    "point": (BASE_RECIPE, ""), "gait-cycle": (BASE_RECIPE, "-from-56"), "point-gait-cycle": (BASE_RECIPE, "-from-56"),
+    "point-gait-cycle-balanced": ("point-gait-cycle", ""),
+}  # fmt: skip
 MIN_SEEDS = 3
 
 
@@ -233,17 +243,17 @@ def rule(folds: list[int], serving_folds: list[int] | None = None) -> str:
     of the chosen recipe are judged on ``serving_folds`` (default ``folds``): those they were scored on."""
     serving_folds = serving_folds or folds
     named = f"Fold {folds[0]}" if len(folds) == 1 else f"Folds {', '.join(map(str, folds))} (each seed's mean)"
-    lines = [f"{named}: training changes against {BASE_RECIPE} (fold figure, mean ± sd over seeds):"]
+    lines = [f"{named}: training changes against their base (fold figure, mean ± sd over seeds):"]
     kept, undecided = [], []
-    for recipe, base_lever in RULE_CANDIDATES.items():
+    for recipe, (base_recipe, base_lever) in RULE_CANDIDATES.items():
         untrained = [f for f in folds if not _seed_figures(recipe, [f])]
-        if len(folds) > 1 and untrained:
+        if len(folds) > 1 and untrained and len(untrained) < len(folds):
             # A recipe is judged on the folds it was trained on (docs/results/levers.md, "Fold 1").
             trained = ", ".join(str(f) for f in folds if f not in untrained) or "none"
             lines.append(f"- {recipe}: not trained on fold {', '.join(map(str, untrained))}: its verdict is that "
                          f"of fold {trained} alone")  # fmt: skip
             continue
-        base, runs = _seed_figures(BASE_RECIPE, folds, base_lever), _seed_figures(recipe, folds)
+        base, runs = _seed_figures(base_recipe, folds, base_lever), _seed_figures(recipe, folds)
         if len(base) >= MIN_SEEDS and len(runs) == MIN_SEEDS - 1 and not _a_last_seed_could_pass(runs, base):
             figures = ", ".join(f"{f['fold figure']:.2f}" for f in runs.values())
             lines.append(f"- {recipe}: seeds {figures}: not kept, whatever its last seed (no figure from 0 to 60 "
@@ -262,7 +272,7 @@ def rule(folds: list[int], serving_folds: list[int] | None = None) -> str:
             kept.append((statistics.mean(a), recipe))
         lines.append(
             f"- {recipe}: {statistics.mean(a):.2f} ± {statistics.stdev(a):.2f} against {statistics.mean(b):.2f} ± "
-            f"{statistics.stdev(b):.2f} ({BASE_RECIPE}{base_lever}); gain {gain:.2f}, its standard error "
+            f"{statistics.stdev(b):.2f} ({base_recipe}{base_lever}); gain {gain:.2f}, its standard error "
             f"{standard_error:.2f}; Human3.6M walking {walk_a:.2f} against {walk_b:.2f}: "
             + ("kept" if passes else "not kept")
         )

@@ -78,6 +78,8 @@ def _train(args: argparse.Namespace) -> int:
         raise ValueError(f"--mirror is a share of windows, between 0 and 1, not {args.mirror}")
     if not 0.0 <= args.drop_path < 1.0:
         raise ValueError(f"--drop-path is a probability, at least 0 and below 1, not {args.drop_path}")
+    if not 0 <= args.flexion_balance <= 1:
+        raise ValueError(f"--flexion-balance is a power between 0 and 1, not {args.flexion_balance}")
     run_dir = args.run_dir or Path("runs") / args.sensors
     if args.fresh:
         for name in ("checkpoint.pt", "best.pt", "metrics.jsonl", "summary.json"):
@@ -92,6 +94,7 @@ def _train(args: argparse.Namespace) -> int:
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
         early_frame_weight=args.early_frame_weight, datasets=_datasets(args),
         leave_out_fold=args.leave_out_fold, window_frames=args.window_frames, point_estimate=args.point_estimate,
+        flexion_balance=args.flexion_balance,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -283,6 +286,11 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument(
         "--point-estimate", action="store_true",
         help="publish the mean decoder's output, trained for accuracy, with the variance trained by likelihood",
+    )  # fmt: skip
+    fit.add_argument(
+        "--flexion-balance", type=float, default=_TRAIN_DEFAULTS.flexion_balance,
+        help="weigh each frame's error by the rarity of its true knee flexion in the training frames: "
+        "(smoothed density) ** -P (0: none; aepm/flexion_balance.py)",
     )  # fmt: skip
     fit.add_argument(
         "--leave-out-fold", type=int, default=-1, choices=(-1, 0, 1, 2),
