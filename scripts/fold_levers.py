@@ -50,6 +50,12 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         "point-gait-cycle, each frame's error weighed by its flexion's rarity (power 0.5)",
         [*GAIT_CYCLE, "--point-estimate", "--flexion-balance", "0.5"],
     ),
+    # Half the windows mirrored left for right (aepm/mirror.py): every person's sits and strides
+    # taught from either leg, as a new wearer's asymmetries may fall either way.
+    "point-gait-cycle-mirrored": (
+        "point-gait-cycle, half the windows mirrored left for right",
+        [*GAIT_CYCLE, "--point-estimate", "--mirror", "0.5"],
+    ),
     # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
     # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
     # people show (the estimate's 5th percentile 17-23 deg where the truth's is 2-12).
@@ -211,6 +217,7 @@ BASE_RECIPE = "more-people"
 RULE_CANDIDATES = {
     "point": (BASE_RECIPE, ""), "gait-cycle": (BASE_RECIPE, "-from-56"), "point-gait-cycle": (BASE_RECIPE, "-from-56"),
     "point-gait-cycle-balanced": ("point-gait-cycle", ""),
+    "point-gait-cycle-mirrored": ("point-gait-cycle", ""),
 }  # fmt: skip
 MIN_SEEDS = 3
 
