@@ -21,6 +21,7 @@ BIN_DEG = 1.0
 LOW_DEG, HIGH_DEG = -30.0, 180.0  # past either end an angle counts in the last bin
 KERNEL_DEG = 5.0  # the smoothing kernel's sd: neighbouring angles are alike in difficulty
 CAP = 5.0  # no frame weighs more than this many times the mean frame (a handful of frames at an angle)
+N_BINS = round((HIGH_DEG - LOW_DEG) / BIN_DEG)
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,7 @@ class FlexionBalance:
         if power <= 0:
             raise ValueError("the balance's power must be positive (0 is no balance: do not fit one)")
         bins = _bins(flexion_deg)
-        counts = np.bincount(bins, minlength=_n_bins()).astype(np.float64)
+        counts = np.bincount(bins, minlength=N_BINS).astype(np.float64)
         offsets = np.arange(-4 * KERNEL_DEG, 4 * KERNEL_DEG + BIN_DEG, BIN_DEG)
         kernel = np.exp(-0.5 * (offsets / KERNEL_DEG) ** 2)
         density = np.convolve(counts, kernel / kernel.sum(), mode="same")
@@ -52,10 +53,6 @@ class FlexionBalance:
         return self.weights[_bins(flexion_deg)]
 
 
-def _n_bins() -> int:
-    return round((HIGH_DEG - LOW_DEG) / BIN_DEG)
-
-
 def _bins(flexion_deg: np.ndarray) -> np.ndarray:
     index = np.floor((np.asarray(flexion_deg, dtype=np.float64) - LOW_DEG) / BIN_DEG).astype(np.int64)
-    return np.clip(index, 0, _n_bins() - 1)
+    return np.clip(index, 0, N_BINS - 1)

@@ -9,6 +9,7 @@ tables do: a dataset's figure is the mean over its categories of the mean RMSE o
 
 import json
 from collections import defaultdict
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,8 +19,8 @@ import torch
 from aepm.evaluate import estimate_track
 from aepm.left_knee_bias import LeftKneeBias, corrected_right_deg, fit_range
 from aepm.model import AEPM
-from aepm.splits import person_fold_files, split_files
-from aepm.windows import track_from_file
+from aepm.splits import DatasetFile, person_fold_files, split_files
+from aepm.windows import TokenTrack, track_from_file
 
 
 def range_fitted(model: AEPM, preset: str, data_root: str | Path, datasets: tuple[str, ...],
@@ -62,6 +63,23 @@ def fold_errors_deg(
         for m in models
     ]
     errors: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for file, _, error in fold_frame_errors_deg(models, preset, data_root, fold, datasets, biases, first_frame):
+        errors[file.dataset][file.category].append(float(np.sqrt(np.mean(error**2))))
+    return errors
+
+
+def fold_frame_errors_deg(
+    models: list[AEPM],
+    preset: str,
+    data_root: str | Path,
+    fold: int,
+    datasets: tuple[str, ...],
+    biases: list[LeftKneeBias | None],
+    first_frame: int = 0,
+) -> Iterator[tuple[DatasetFile, TokenTrack, np.ndarray]]:
+    """Each of fold ``fold``'s recordings, its track and the (F',) error of the models' averaged
+    mean estimates (each corrected by its ``biases`` entry where one is given), from frame
+    ``max(first_frame, longest context - 1)`` of the track on; recordings shorter are skipped."""
     for file in person_fold_files(data_root, fold, datasets):
         track = track_from_file(file, preset)
         if any(len(track.tokens) < max(m.config.n_frames, first_frame + 1) for m in models):
@@ -76,8 +94,7 @@ def fold_errors_deg(
             for (m, e, _), bias in zip(estimates, biases, strict=True)
         ]
         error = np.mean([mean[skip:] for mean, (_, _, skip) in zip(means, estimates, strict=True)], axis=0) - truth
-        errors[file.dataset][file.category].append(float(np.sqrt(np.mean(error**2))))
-    return errors
+        yield file, track, error
 
 
 def summarise(errors: dict[str, dict[str, list[float]]]) -> dict:

@@ -16,16 +16,14 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from aepm.evaluate import estimate_track  # noqa: E402
-from aepm.left_knee_bias import LeftKneeBias, corrected_right_deg  # noqa: E402
-from aepm.splits import person_fold_files  # noqa: E402
+from aepm.fold_score import fold_frame_errors_deg  # noqa: E402
+from aepm.left_knee_bias import LeftKneeBias  # noqa: E402
 from aepm.weights import load_model  # noqa: E402
-from aepm.windows import MODEL_RATE_HZ, track_from_file  # noqa: E402
+from aepm.windows import MODEL_RATE_HZ  # noqa: E402
 from fusion.thigh import thigh_features  # noqa: E402
 
 SEATED_THIGH_DEG = 50.0  # the thigh at least this far forward of hanging straight down
@@ -55,22 +53,11 @@ def main() -> None:
     parser.add_argument("--tau-s", type=float, default=10.0, help="the left knee's symmetry time constant")
     args = parser.parse_args()
     models = [load_model(w) for w in args.weights]
-    bias = LeftKneeBias("symmetry", args.tau_s)
+    first = max(m.config.n_frames for m in models)
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)  # category -> (errors, seated)
-    for file in person_fold_files(args.data, args.fold, ("h36m",)):
-        track = track_from_file(file, "full")
-        first = max(m.config.n_frames for m in models)
-        if len(track.tokens) < first:
-            continue
-        with torch.no_grad():
-            estimates = [(m, estimate_track(m, track, "full")) for m in models]
-        means = [
-            corrected_right_deg(m, track, "full", bias.centre_deg(e), bias)[first - m.config.n_frames :]
-            for m, e in estimates
-        ]
-        truth = estimates[0][1].truth_deg[first - estimates[0][0].config.n_frames :]
-        seated = seated_still(track.thigh_quats)[first - 1 :]
-        parts[file.category].append((np.mean(means, axis=0) - truth, seated))
+    biases = [LeftKneeBias("symmetry", args.tau_s)] * len(models)
+    for file, track, error in fold_frame_errors_deg(models, "full", args.data, args.fold, ("h36m",), biases):
+        parts[file.category].append((error, seated_still(track.thigh_quats)[first - 1 :]))
     print(f"Fold {args.fold}, Human3.6M: seated and still = thigh >= {SEATED_THIGH_DEG:.0f} deg forward, "
           f"moving < {STILL_DEG_S:.0f} deg/s over the last second; RMSE deg, each file alike")  # fmt: skip
     print("| category | seated frames | RMSE all | RMSE seated | RMSE rest | seated share of squared error |")
