@@ -83,6 +83,9 @@ class TrainSettings:
     knee_weight: float = 8.0
     last_frame_weight: float = 4.0
     n_heads: int = 2
+    # Width of every token's features (AEPMConfig.embed_dim): the paper's 32; wider costs training
+    # time per step (48: about 1.6x on one thread) and weights (about 0.8 MB a model against 0.4).
+    embed_dim: int = 32
     causal: bool = True
     drop_path: float = 0.0  # the paper's 0.2 slows learning in a run this short
     threads: int = 2
@@ -120,8 +123,8 @@ class TrainSettings:
     def model_config(self) -> AEPMConfig:
         return AEPMConfig(
             n_frames=self.window_frames, n_tokens=n_tokens(self.preset), knee_index=knee_index(self.preset),
-            n_heads=self.n_heads, causal=self.causal, point_estimate=self.point_estimate, drop_path=self.drop_path,
-            temporal_span=self.temporal_span,
+            embed_dim=self.embed_dim, n_heads=self.n_heads, causal=self.causal, point_estimate=self.point_estimate,
+            drop_path=self.drop_path, temporal_span=self.temporal_span,
         )  # fmt: skip
 
 

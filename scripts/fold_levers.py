@@ -56,6 +56,12 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         "point-gait-cycle, half the windows mirrored left for right",
         [*GAIT_CYCLE, "--point-estimate", "--mirror", "0.5"],
     ),
+    # A wider model (AEPMConfig.embed_dim 48 against 32, the same two heads): whether the error on
+    # new people is the model's reach. About 1.6x the training time a step and 0.8 MB a model.
+    "point-gait-cycle-wide": (
+        "point-gait-cycle, 48 features a token against 32",
+        [*GAIT_CYCLE, "--point-estimate", "--embed-dim", "48"],
+    ),
     # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
     # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
     # people show (the estimate's 5th percentile 17-23 deg where the truth's is 2-12).
@@ -218,6 +224,7 @@ RULE_CANDIDATES = {
     "point": (BASE_RECIPE, ""), "gait-cycle": (BASE_RECIPE, "-from-56"), "point-gait-cycle": (BASE_RECIPE, "-from-56"),
     "point-gait-cycle-balanced": ("point-gait-cycle", ""),
     "point-gait-cycle-mirrored": ("point-gait-cycle", ""),
+    "point-gait-cycle-wide": ("point-gait-cycle", ""),
 }  # fmt: skip
 MIN_SEEDS = 3
 

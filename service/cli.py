@@ -80,6 +80,10 @@ def _train(args: argparse.Namespace) -> int:
         raise ValueError(f"--drop-path is a probability, at least 0 and below 1, not {args.drop_path}")
     if not 0 <= args.flexion_balance <= 1:
         raise ValueError(f"--flexion-balance is a power between 0 and 1, not {args.flexion_balance}")
+    if args.embed_dim <= 0 or args.embed_dim % _TRAIN_DEFAULTS.n_heads:
+        raise ValueError(
+            f"--embed-dim is a width divisible by the {_TRAIN_DEFAULTS.n_heads} heads, not {args.embed_dim}"
+        )
     run_dir = args.run_dir or Path("runs") / args.sensors
     if args.fresh:
         for name in ("checkpoint.pt", "best.pt", "metrics.jsonl", "summary.json"):
@@ -94,7 +98,7 @@ def _train(args: argparse.Namespace) -> int:
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
         early_frame_weight=args.early_frame_weight, datasets=_datasets(args),
         leave_out_fold=args.leave_out_fold, window_frames=args.window_frames, point_estimate=args.point_estimate,
-        flexion_balance=args.flexion_balance,
+        flexion_balance=args.flexion_balance, embed_dim=args.embed_dim,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -291,6 +295,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--flexion-balance", type=float, default=_TRAIN_DEFAULTS.flexion_balance,
         help="weigh each frame's error by the rarity of its true knee flexion in the training frames: "
         "(smoothed density) ** -P (0: none; aepm/flexion_balance.py)",
+    )  # fmt: skip
+    fit.add_argument(
+        "--embed-dim", type=int, default=_TRAIN_DEFAULTS.embed_dim,
+        help="width of each token's features (the paper's 32); wider trains slower and weighs more",
     )  # fmt: skip
     fit.add_argument(
         "--leave-out-fold", type=int, default=-1, choices=(-1, 0, 1, 2),

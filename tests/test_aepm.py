@@ -76,16 +76,19 @@ def test_a_prefix_then_its_last_frame_equal_the_whole_window(fused, span):
 
 
 @pytest.mark.parametrize(
-    ("span", "n_heads", "kept", "point"),
-    [(0, 2, 24, False), (7, 2, 6, False), (7, 8, 6, False), (7, 2, 24, False), (7, 2, 6, True)],
-)
-def test_the_compiled_next_frame_step_equals_the_models(span, n_heads, kept, point):
+    ("span", "n_heads", "kept", "point", "width"),
+    [(0, 2, 24, False, 32), (7, 2, 6, False, 32), (7, 8, 6, False, 32), (7, 2, 24, False, 32), (7, 2, 6, True, 32),
+     (7, 2, 6, True, 48)],
+)  # fmt: skip
+def test_the_compiled_next_frame_step_equals_the_models(span, n_heads, kept, point, width):
     """``aepm.next_frame``, the service's step per frame, from raw tokens and the prefix's cache
     (of ``kept`` frames: a span model's may reach past its span): the samples of
     ``next_frame_estimates`` and the keys and values it appends, to 1e-5; a point model's samples
-    centred on its mean as well (``point``)."""
+    centred on its mean as well (``point``); a wider model's too (``width``)."""
     torch.manual_seed(6)
-    model = AEPM(AEPMConfig(causal=True, n_heads=n_heads, temporal_span=span, point_estimate=point)).eval()
+    model = AEPM(
+        AEPMConfig(causal=True, n_heads=n_heads, temporal_span=span, point_estimate=point, embed_dim=width)
+    ).eval()
     with torch.no_grad():
         for parameter in model.parameters():
             parameter.normal_(0.0, 0.3)
@@ -213,6 +216,7 @@ POINT = {"point_estimate": True}
         (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4}),
         (0.0, {"temporal_span": 8, "window_frames": 29, "sequence_frames": 40, "batch_size": 4} | POINT),
         (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4, "flexion_balance": 0.5} | POINT),
+        (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4, "embed_dim": 48} | POINT),
     ],
 )
 def test_training_resumes_exactly_and_learns(tmp_path, ema_decay, sequences):
@@ -238,6 +242,7 @@ def test_training_resumes_exactly_and_learns(tmp_path, ema_decay, sequences):
     assert model.config.temporal_span == sequences.get("temporal_span", 0)
     assert model.config.n_frames == sequences.get("window_frames", 25)
     assert model.config.point_estimate == sequences.get("point_estimate", False)
+    assert model.config.embed_dim == sequences.get("embed_dim", 32)
     saved = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
     assert ("averaged" in saved) == bool(ema_decay)
     if ema_decay:  # the moving average resumes exactly too, and it is what is validated and kept
