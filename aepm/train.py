@@ -92,6 +92,9 @@ class TrainSettings:
     max_minutes: float = 0.0  # stop cleanly (resumable) after this wall time; 0: no limit
     validation_windows: int = 8192
     perturb_inputs: bool = False  # IMU-like errors on the inputs (aepm/perturbation.py); the targets stay clean
+    # Each window's error is the profile's times a factor drawn from [0, perturb_scale]
+    # (TokenPerturbation.max_scale): 2 covers clean angles and sensors twice as bad as `mems`.
+    perturb_scale: float = 2.0
     mirror_probability: float = 0.0  # share of windows mirrored left for right (aepm/mirror.py)
     hold_out_calibration: bool = False  # leave the calibration split's subjects out of training
     hold_out_fold: bool = False  # a fold model: the calibration and the fold split's subjects out
@@ -294,7 +297,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         FlexionBalance.fit(np.concatenate([t.knee_flexion_deg for t in train_tracks]), settings.flexion_balance)
         if settings.flexion_balance else None
     )  # fmt: skip
-    perturbation = TokenPerturbation()
+    perturbation = TokenPerturbation(max_scale=settings.perturb_scale)
     state = {"epoch": 0, "best_rmse_deg": math.inf, "best_epoch": -1, "wall_s": 0.0}
     if checkpoint_path.exists():
         saved = torch.load(checkpoint_path, weights_only=True)

@@ -62,6 +62,13 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         "point-gait-cycle, 48 features a token against 32",
         [*GAIT_CYCLE, "--point-estimate", "--embed-dim", "48"],
     ),
+    # The IMU-like input errors up to twice as large again (each window's factor from [0, 4] against
+    # [0, 2]): training without them was 2.7 deg worse on fold 0, so they may stand in for the
+    # differences between people's segments that the calibration does not take off.
+    "point-gait-cycle-perturb-4": (
+        "point-gait-cycle, input errors up to 4 times the mems profile against 2",
+        [*GAIT_CYCLE, "--point-estimate", "--perturb-scale", "4"],
+    ),
     # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
     # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
     # people show (the estimate's 5th percentile 17-23 deg where the truth's is 2-12).
@@ -225,6 +232,7 @@ RULE_CANDIDATES = {
     "point-gait-cycle-balanced": ("point-gait-cycle", ""),
     "point-gait-cycle-mirrored": ("point-gait-cycle", ""),
     "point-gait-cycle-wide": ("point-gait-cycle", ""),
+    "point-gait-cycle-perturb-4": ("point-gait-cycle", ""),
 }  # fmt: skip
 MIN_SEEDS = 3
 

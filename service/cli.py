@@ -84,6 +84,8 @@ def _train(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--embed-dim is a width divisible by the {_TRAIN_DEFAULTS.n_heads} heads, not {args.embed_dim}"
         )
+    if not args.perturb_scale > 0:
+        raise ValueError(f"--perturb-scale is a positive factor of the IMU-like errors, not {args.perturb_scale}")
     run_dir = args.run_dir or Path("runs") / args.sensors
     if args.fresh:
         for name in ("checkpoint.pt", "best.pt", "metrics.jsonl", "summary.json"):
@@ -98,7 +100,7 @@ def _train(args: argparse.Namespace) -> int:
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
         early_frame_weight=args.early_frame_weight, datasets=_datasets(args),
         leave_out_fold=args.leave_out_fold, window_frames=args.window_frames, point_estimate=args.point_estimate,
-        flexion_balance=args.flexion_balance, embed_dim=args.embed_dim,
+        flexion_balance=args.flexion_balance, embed_dim=args.embed_dim, perturb_scale=args.perturb_scale,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -282,6 +284,10 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument(
         "--perturb", action=argparse.BooleanOptionalAction, default=None,
         help="IMU-like input errors (default: on for the sensor presets, off for paper)",
+    )  # fmt: skip
+    fit.add_argument(
+        "--perturb-scale", type=float, default=_TRAIN_DEFAULTS.perturb_scale,
+        help="each window's input errors are the mems profile's times a factor drawn from [0, this]",
     )  # fmt: skip
     fit.add_argument(
         "--window-frames", type=int, default=_TRAIN_DEFAULTS.window_frames,
