@@ -69,6 +69,12 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         "point-gait-cycle, input errors up to 4 times the mems profile against 2",
         [*GAIT_CYCLE, "--point-estimate", "--perturb-scale", "4"],
     ),
+    # The three changes that each gained 0.3-0.45 on fold 0 under their standard errors, together.
+    # Chosen on fold 0, so it is judged on folds 1 and 2 only (docs/results/levers.md).
+    "point-gait-cycle-combined": (
+        "point-gait-cycle, wider, half the windows mirrored, input errors up to 4 times",
+        [*GAIT_CYCLE, "--point-estimate", "--embed-dim", "48", "--mirror", "0.5", "--perturb-scale", "4"],
+    ),
     # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
     # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
     # people show (the estimate's 5th percentile 17-23 deg where the truth's is 2-12).
@@ -233,6 +239,7 @@ RULE_CANDIDATES = {
     "point-gait-cycle-mirrored": ("point-gait-cycle", ""),
     "point-gait-cycle-wide": ("point-gait-cycle", ""),
     "point-gait-cycle-perturb-4": ("point-gait-cycle", ""),
+    "point-gait-cycle-combined": ("point-gait-cycle", ""),
 }  # fmt: skip
 MIN_SEEDS = 3
 
