@@ -90,6 +90,10 @@ class TrainSettings:
     drop_path: float = 0.0  # the paper's 0.2 slows learning in a run this short
     threads: int = 2
     max_minutes: float = 0.0  # stop cleanly (resumable) after this wall time; 0: no limit
+    # The issue's training budget (docs/training.md): stop for good at the end of the epoch after
+    # which the next, guessed at the last one's length, would pass this much training wall time
+    # (``wall_s``, summed over sessions); ``best.pt`` stays as it stands. 0: no budget.
+    budget_minutes: float = 0.0
     validation_windows: int = 8192
     perturb_inputs: bool = False  # IMU-like errors on the inputs (aepm/perturbation.py); the targets stay clean
     # Each window's error is the profile's times a factor drawn from [0, perturb_scale]
@@ -326,6 +330,11 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         stage_two_ahead = state["best_epoch"] < settings.stage_two_epoch < settings.max_epochs
         if epoch - state["best_epoch"] > settings.patience and state["best_epoch"] >= 0 and not stage_two_ahead:
             break
+        if settings.budget_minutes and state["wall_s"] + state.get("last_epoch_s", 0.0) > 60 * settings.budget_minutes:
+            print(f"stopping for good: the next epoch would pass the {settings.budget_minutes:g} min budget",
+                  file=sys.stderr)  # fmt: skip
+            state["stopped_by_budget"] = True
+            break
         if settings.max_minutes and (time.perf_counter() - session_start) / 60 > settings.max_minutes:
             print(f"stopping after {settings.max_minutes} min; run again to resume", file=sys.stderr)
             break
@@ -377,7 +386,8 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             state["best_rmse_deg"], state["best_epoch"] = rmse, epoch
             _save_atomic({"config": config.as_dict(), "model": kept.state_dict()}, run_dir / "best.pt")
         state["epoch"] = epoch + 1
-        state["wall_s"] += time.perf_counter() - epoch_start
+        state["last_epoch_s"] = time.perf_counter() - epoch_start
+        state["wall_s"] += state["last_epoch_s"]
         record = {
             "epoch": epoch, "stage": 2 if best_of_n else 1, "lr": lr, "train_loss": float(np.mean(losses)),
             "validation_rmse_deg": rmse, "best_rmse_deg": state["best_rmse_deg"],
@@ -401,7 +411,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     # The settings too: a finished run keeps its summary in place of the checkpoint, and its card
     # (scripts/ship_weights.py) reads how it was made from here.
     summary = {**state, "run_dir": str(run_dir), "this_session_s": time.perf_counter() - started,
-               "settings": _comparable(settings)}  # fmt: skip
+               "budget_minutes": settings.budget_minutes, "settings": _comparable(settings)}  # fmt: skip
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -413,12 +423,12 @@ def _with_defaults(saved: dict) -> dict:
 
 
 def _comparable(settings: TrainSettings) -> dict:
-    """The settings that must not change across a resume (the time limit and the folders may)."""
+    """The settings that must not change across a resume (the time limits and the folders may)."""
     return _effective_datasets(_resumable(settings))
 
 
 def _resumable(settings: TrainSettings) -> dict:
-    return asdict(replace(settings, max_minutes=0.0, data_root="", run_dir="", threads=0))
+    return asdict(replace(settings, max_minutes=0.0, budget_minutes=0.0, data_root="", run_dir="", threads=0))
 
 
 def _effective_datasets(settings: dict) -> dict:

@@ -144,6 +144,8 @@ def run(recipes: list[str], folds: list[int], seeds: list[int], serving: list[st
 # The shipped schedule (docs/training.md): 16 epochs of four times the short schedule's windows,
 # best-of-N from the 11th, early stop after 8 epochs without a better one; every fold's people.
 FULL_EPOCHS = ["--epochs", "16", "--stage-two-epoch", "10", "--patience", "8"]
+# The 3 h a model: the rule the earlier shipped runs were stopped by by hand (levers.md).
+BUDGET = ["--budget-minutes", "180"]
 
 
 def full_command(recipe: str, seed: int) -> list[str]:
@@ -156,7 +158,7 @@ def full_command(recipe: str, seed: int) -> list[str]:
     while "--windows-per-epoch" in args:
         at = args.index("--windows-per-epoch")
         del args[at : at + 2]
-    return [*args, *FULL_EPOCHS, "--windows-per-epoch", str(4 * windows), "--seed", str(seed),
+    return [*args, *FULL_EPOCHS, *BUDGET, "--windows-per-epoch", str(4 * windows), "--seed", str(seed),
             "--run-dir", str(Path("training") / f"{recipe}-s{seed}")]  # fmt: skip
 
 

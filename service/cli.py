@@ -84,6 +84,8 @@ def _train(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--embed-dim is a width divisible by the {_TRAIN_DEFAULTS.n_heads} heads, not {args.embed_dim}"
         )
+    if args.budget_minutes < 0:
+        raise ValueError(f"--budget-minutes is a training time, at least 0, not {args.budget_minutes}")
     if not args.perturb_scale > 0:
         raise ValueError(f"--perturb-scale is a positive factor of the IMU-like errors, not {args.perturb_scale}")
     run_dir = args.run_dir or Path("runs") / args.sensors
@@ -95,6 +97,7 @@ def _train(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, lr=args.lr, max_epochs=args.epochs, windows_per_epoch=args.windows_per_epoch,
         stage_two_epoch=args.stage_two_epoch, patience=args.patience, threads=args.threads,
         max_minutes=args.max_minutes, perturb_inputs=args.sensors != "paper" if args.perturb is None else args.perturb,
+        budget_minutes=args.budget_minutes,
         mirror_probability=args.mirror, hold_out_calibration=args.hold_out_calibration,
         hold_out_fold=args.hold_out_fold, ema_decay=args.ema, drop_path=args.drop_path,
         temporal_span=args.temporal_span, sequence_frames=args.sequence_frames,
@@ -256,6 +259,11 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--patience", type=int, default=_TRAIN_DEFAULTS.patience)
     fit.add_argument("--threads", type=int, default=_TRAIN_DEFAULTS.threads)
     fit.add_argument("--max-minutes", type=float, default=0.0, help="stop (resumably) after this long")
+    fit.add_argument(
+        "--budget-minutes", type=float, default=0.0,
+        help="stop for good at the end of the epoch after which the next (as long as the last) would pass "
+        "this much training wall time, summed over sessions (0: none)",
+    )  # fmt: skip
     fit.add_argument("--fresh", action="store_true", help="start over instead of resuming")
     fit.add_argument("--mirror", type=float, default=0.0, help="share of windows mirrored left for right (0-1)")
     fit.add_argument(

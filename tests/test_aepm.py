@@ -256,6 +256,36 @@ def test_training_resumes_exactly_and_learns(tmp_path, ema_decay, sequences):
         assert not torch.equal(kept["embed.weight"], saved["model"]["embed.weight"])
 
 
+def test_a_budget_stops_before_the_epoch_that_would_pass_it_and_for_good(tmp_path):
+    """The issue's 3 h rule: a run stops at the end of the epoch after which the next, guessed at
+    the last one's length, would pass the budget in ``wall_s`` summed over sessions, and stays
+    stopped when run again."""
+    _synthetic_h36m(tmp_path / "data")
+    common = dict(
+        data_root=str(tmp_path / "data"), windows_per_epoch=256, batch_size=64, max_epochs=3,
+        stage_two_epoch=2, validation_windows=64, threads=1,
+    )  # fmt: skip
+
+    def after_one_epoch(name: str) -> Path:
+        run_dir = tmp_path / name
+        train(TrainSettings(run_dir=str(run_dir), **common), epochs_this_session=1)
+        # as if epoch 0 had taken 30 s and the run 100 s so far: the next would end near 130 s
+        checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+        checkpoint["state"] |= {"wall_s": 100.0, "last_epoch_s": 30.0}
+        torch.save(checkpoint, run_dir / "checkpoint.pt")
+        return run_dir
+
+    tight = after_one_epoch("tight")  # 2 min: 100 + 30 s would pass it
+    stopped = train(TrainSettings(run_dir=str(tight), budget_minutes=2.0, **common))
+    assert stopped["epoch"] == 1 and stopped["stopped_by_budget"] and stopped["budget_minutes"] == 2.0
+    again = train(TrainSettings(run_dir=str(tight), budget_minutes=2.0, **common))
+    assert again["epoch"] == 1 and len((tight / "metrics.jsonl").read_text().splitlines()) == 1
+    roomy = after_one_epoch("roomy")  # 3 min: epochs of this size fit
+    finished = train(TrainSettings(run_dir=str(roomy), budget_minutes=3.0, **common))
+    assert finished["epoch"] == 3 and "stopped_by_budget" not in finished
+    assert 100.0 < finished["wall_s"] < 180.0
+
+
 def test_a_span_model_is_evaluated_along_the_track_as_window_by_window():
     model = _random_causal_model(9, True, 7)
     tokens = torch.randn(300, 16, 3) * 0.3  # 276 windows: the last chunk of frames is short

@@ -58,6 +58,7 @@ def test_inspect_user_rig_reports_missing_segments(data_root, tmp_path, capsys):
         (["train", "--flexion-balance", "2", "--data", "."], "--flexion-balance is a power between 0 and 1"),
         (["train", "--embed-dim", "33", "--data", "."], "--embed-dim is a width divisible by the 2 heads"),
         (["train", "--perturb-scale", "0", "--data", "."], "--perturb-scale is a positive factor"),
+        (["train", "--budget-minutes", "-1", "--data", "."], "--budget-minutes is a training time, at least 0"),
     ],
 )
 def test_bad_flags_and_files_fail_in_one_line(args, message):
