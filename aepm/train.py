@@ -320,6 +320,9 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         state = saved["state"]
         print(f"resuming {run_dir} at epoch {state['epoch']}", file=sys.stderr)
 
+    # the budget is a stopping rule, not a setting a resume compares: the state (checkpoint and
+    # summary) keeps the one this session ran under, for the run's card
+    state["budget_minutes"] = settings.budget_minutes
     metrics_path = run_dir / "metrics.jsonl"
     session_start, first_epoch = time.perf_counter(), state["epoch"]
     while state["epoch"] < settings.max_epochs:
@@ -411,7 +414,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     # The settings too: a finished run keeps its summary in place of the checkpoint, and its card
     # (scripts/ship_weights.py) reads how it was made from here.
     summary = {**state, "run_dir": str(run_dir), "this_session_s": time.perf_counter() - started,
-               "budget_minutes": settings.budget_minutes, "settings": _comparable(settings)}  # fmt: skip
+               "settings": _comparable(settings)}  # fmt: skip
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 

@@ -37,15 +37,21 @@ LEVERS_PAGE = ROOT / "docs" / "results" / "levers.md"
 RULE_HEADING = "## The shipping rule"
 
 
-def member_command(run_dir: Path, settings: dict) -> str:
+def member_command(run_dir: Path, settings: dict, budget_minutes: float = 0.0) -> str:
     """How the run was made: a recipe of scripts/fold_levers.py on the shipped schedule by its exact
     command (``training/<recipe>-s<seed>``, or a rerun of it in ``training/<recipe>-<tag>-s<seed>``),
-    any other by its preset and seed."""
+    any other by its preset and seed. ``budget_minutes``: the one it ran under (0: none, as the
+    runs made before ``--budget-minutes``, which were stopped by the same rule by hand)."""
     name, _, seed = run_dir.name.rpartition("-s")
     # The longest recipe name first: point-gait-cycle-16 is a rerun of point-gait-cycle, not of point.
     recipe = next((r for r in sorted(RECIPES, key=len, reverse=True) if name == r or name.startswith(r + "-")), None)
     if recipe is not None and seed.isdigit() and int(seed) == settings["seed"]:
         flags = full_command(recipe, int(seed))
+        at = flags.index("--budget-minutes")
+        if budget_minutes:
+            flags[at + 1] = f"{budget_minutes:g}"
+        else:
+            del flags[at : at + 2]
         how = f"python scripts/fold_levers.py full --recipes {recipe} --seeds {seed}, i.e. kneestream train"
         if name != recipe:
             flags[-1] = run_dir.as_posix()
@@ -69,7 +75,7 @@ def _member(run_dir: Path) -> dict:
     metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     return {
         "run_dir": run_dir.as_posix(),
-        "command": member_command(run_dir, settings),
+        "command": member_command(run_dir, settings, state.get("budget_minutes", 0.0)),
         "settings": flags,
         "seed": settings["seed"],
         "epochs_trained": state["epoch"],

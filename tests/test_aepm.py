@@ -284,6 +284,8 @@ def test_a_budget_stops_before_the_epoch_that_would_pass_it_and_for_good(tmp_pat
     finished = train(TrainSettings(run_dir=str(roomy), budget_minutes=3.0, **common))
     assert finished["epoch"] == 3 and "stopped_by_budget" not in finished
     assert 100.0 < finished["wall_s"] < 180.0
+    # the checkpoint keeps the budget the run trained under, for its card (scripts/ship_weights.py)
+    assert torch.load(roomy / "checkpoint.pt", weights_only=True)["state"]["budget_minutes"] == 3.0
 
 
 def test_a_span_model_is_evaluated_along_the_track_as_window_by_window():
