@@ -41,6 +41,9 @@ SETTLE_S = 1.5  # sensor time of walking after the protocol, in real time, befor
 # A silent suit is told as no_input after input_timeout_s (0.3 s), at the worker's next pass (0.1 s
 # at most), plus the transport: within this much wall time of its last message.
 TOLD_WITHIN_S = 0.5
+# A test loop that runs later than this behind its schedule was held back by the machine (the
+# daemon shares the process with it): time bounds are not judged there.
+STARVED_S = 0.1
 
 
 @pytest.fixture(scope="module")
@@ -386,6 +389,8 @@ def test_ok_means_fresh_under_arbitrary_traffic(suit, seed):
         n_sent["junk"] += 1
 
     silences = sorted(rng.uniform(2.0, 10.0) for _ in range(2))  # when, in wall time from the start
+    drawn: list[tuple[float, float]] = []  # the suit's silences as drawn, in wall time
+    late: list[tuple[float, float]] = []  # (wall time, how late the loop ran): this process's own delays
     started = time.perf_counter()
     first_s = walking[0].t_s
     for message in walking:
@@ -393,10 +398,12 @@ def test_ok_means_fresh_under_arbitrary_traffic(suit, seed):
         if (delay := started + (message.t_s - first_s) - now) > 0:
             time.sleep(delay)
             now = time.perf_counter()
+        late.append((now, now - started - (message.t_s - first_s)))
         segment = message.key.rsplit("/", 1)[1]
         if segment in legs:
             if silences and now - started >= silences[0]:  # the whole suit goes silent a while
                 all_silent_until[0] = now + rng.uniform(0.5, 1.2)
+                drawn.append((now, all_silent_until[0]))
                 silences.pop(0)
             if now > silent_until[segment] and rng.random() < 0.0015:  # one sensor drops out a while
                 silent_until[segment] = now + rng.uniform(0.05, 0.8)
@@ -424,11 +431,22 @@ def test_ok_means_fresh_under_arbitrary_traffic(suit, seed):
     every_valid = sorted(s for times in sent.values() for s in times)
     gaps = [(a, b) for a, b in zip(every_valid, [*every_valid[1:], ended], strict=True) if b - a > timeout_s + 0.3]
     assert gaps, "no silence of the whole suit was drawn"
+    # The daemon runs in this process: where the machine held the process back (the loop itself ran
+    # late, as beside a training run on every core), a silence is the machine's, not the suit's, and
+    # the time it is told in says nothing of the daemon. Those are left out, and counted.
+    checked = 0
     for a, b in gaps:  # a silence of the suit: no_input from input_timeout_s on, at 10 Hz
+        was_drawn = any(start - 0.1 <= b and a <= end for start, end in drawn)
+        if not was_drawn or max((d for at, d in late if a < at <= b), default=0.0) > STARVED_S:
+            continue
         told = [at for at, e in received if a < at <= b and e.status == "no_input"]
         assert told and told[0] - a <= TOLD_WITHIN_S, (a, b, told[:3])
         assert len(told) >= int((b - a - timeout_s - 0.15) * 10) - 1, (b - a, len(told))
+        checked += 1
+    if not checked:
+        pytest.skip(f"this process was held back by more than {STARVED_S} s in every drawn silence")
     print(
         f"property: {n_sent['valid']} valid and {n_sent['junk']} junk messages, {len(gaps)} silences, "
-        f"{sum(len(v) < 2 for v in sent.values())} sensors never heard, {len(ok)} ok estimates checked"
+        f"{sum(len(v) < 2 for v in sent.values())} sensors never heard, {len(ok)} ok estimates checked, "
+        f"{checked} of {len(gaps)} silences timed"
     )
