@@ -49,8 +49,7 @@ def thigh_series(model: ThighRegressor, track: TokenTrack, n_frames: int) -> Kne
         raise ValueError("the thigh-only estimator needs segment orientations (not the paper preset)")
     features = thigh_features(track.thigh_quats, MODEL_RATE_HZ)[1:]  # (F, 3)
     windows = feature_windows(features, model.config.n_frames)[n_frames - model.config.n_frames :]
-    # a copy where the windows are a read-only view of the features: torch wants writable memory
-    mean, logvar = model(torch.from_numpy(np.require(windows, requirements=["C", "W"])))
+    mean, logvar = model(torch.from_numpy(windows.copy()))  # a read-only view: torch wants its own memory
     detector = ThighGaitDetector(GaitSettings(), MODEL_RATE_HZ)
     in_gait = np.array([detector.update(a) for a in np.degrees(features[:, 0].astype(float))])[n_frames - 1 :]
     return KneeSeries(mean.numpy().astype(float), np.exp(logvar.numpy().astype(float)), in_gait)
