@@ -2,7 +2,8 @@
 
 With its prefix's keys and values cached, finishing a window from its last frame is sixteen
 tokens through four spatial and four single-query temporal blocks and the three decoders: about
-1.4 M multiply-adds. ONNX Runtime runs that as some 320 operators, a microsecond or two of
+1.4 M multiply-adds (a point model's last temporal block and decoders run for the knee token alone:
+25 % less time for the shipped `full`). ONNX Runtime runs that as some 320 operators, a microsecond or two of
 dispatch each, and after the pause between two frames (caches gone cold) 2-3 times slower than
 back to back; here it is one compiled pass, its matrix products in BLAS, the rest in loops over
 the few dozen numbers each step touches.
@@ -76,25 +77,33 @@ def _temporal_block(
     new_values: np.ndarray,
     block: tuple,
     layer: int,
+    queried: np.ndarray,
 ) -> np.ndarray:
-    """(B·T, D) each token's newest frame -> (B·T, D), its one query over its sequence's cached
-    keys and values (B·T, H, n, D/H) and its own; writes its own into ``new_keys``/``new_values``
-    (B·T, H, D/H). ``bias`` (H, span): a span model's score bias per frame offset, (H, 0) none."""
+    """(B·T, D) each token's newest frame -> (Q, D), the ``queried`` rows' (Q indices of B·T) one
+    query each over its sequence's cached keys and values (B·T, H, n, D/H) and its own; writes
+    every row's own into ``new_keys``/``new_values`` (B·T, H, D/H), the next frame's cache.
+    ``bias`` (H, span): a span model's score bias per frame offset, (H, 0) none."""
     norm1_w, norm1_b, qkv_t, qkv_b, proj_t, proj_b = block[:6]
     rows, d = h.shape
     n_heads, n_cached, head_dim = keys.shape[1], keys.shape[2], keys.shape[3]
     span = bias.shape[1]
     scale = head_dim**-0.5
     qkv = linear(layer_norm(h, norm1_w[layer], norm1_b[layer], BLOCK_EPS), qkv_t[layer], qkv_b[layer])  # (B·T, 3D)
-    attended = np.zeros((rows, d), dtype=h.dtype)
-    scores = np.empty(n_cached + 1)
-    first = max(0, n_cached + 1 - span) if span else 0  # a span model's keys beyond its span: unseen
     for r in range(rows):
         for head in range(n_heads):
-            q0, k0, v0 = head * head_dim, d + head * head_dim, 2 * d + head * head_dim
+            k0, v0 = d + head * head_dim, 2 * d + head * head_dim
             for c in range(head_dim):
                 new_keys[r, head, c] = qkv[r, k0 + c]
                 new_values[r, head, c] = qkv[r, v0 + c]
+    attended = np.zeros((len(queried), d), dtype=h.dtype)
+    kept = np.empty((len(queried), d), dtype=h.dtype)  # the queried rows' residual stream
+    scores = np.empty(n_cached + 1)
+    first = max(0, n_cached + 1 - span) if span else 0  # a span model's keys beyond its span: unseen
+    for q in range(len(queried)):
+        r = queried[q]
+        kept[q] = h[r]
+        for head in range(n_heads):
+            q0 = head * head_dim
             for j in range(first, n_cached + 1):  # the keys oldest first, this frame's last
                 s = 0.0
                 for c in range(head_dim):
@@ -110,9 +119,9 @@ def _temporal_block(
                 p = scores[j] / total
                 for c in range(head_dim):
                     value = values[r, head, j, c] if j < n_cached else new_values[r, head, c]
-                    attended[r, q0 + c] += p * value
-    h = h + linear(attended, proj_t[layer], proj_b[layer])
-    return _mlp(h, block, layer)
+                    attended[q, q0 + c] += p * value
+    kept = kept + linear(attended, proj_t[layer], proj_b[layer])
+    return _mlp(kept, block, layer)
 
 
 @numba.njit(cache=True, fastmath=FASTMATH)
@@ -139,7 +148,12 @@ def _next_frame(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(B, T, C) raw tokens, the cache (L, B·T, H, n, D/H) -> the knee's raw samples (B, N, C),
     this frame's keys and values (L, B·T, H, D/H). ``centred``: a point model's samples, each
-    channel's standardised over the samples (``aepm.model.reparameterise``)."""
+    channel's standardised over the samples (``aepm.model.reparameterise``).
+
+    A point model's output reads the knee token alone, so its last temporal block queries the
+    knee's rows only and the decoders run on them (every token's keys and values still go to the
+    cache): a quarter of the step's multiply-adds. A sampling model's spread averages over every
+    token, so it decodes them all."""
     input_mean, input_std, embed_t, embed_b, spatial_pos, temporal_pos, span_bias, encoder_norms = stem
     n_windows, n_tokens, channels = frames.shape
     n_layers, rows, n_heads, n_cached, head_dim = keys.shape
@@ -154,33 +168,37 @@ def _next_frame(
         h[r] += spatial_pos[r % n_tokens]
     new_keys = np.empty((n_layers, rows, n_heads, head_dim), dtype=np.float32)
     new_values = np.empty_like(new_keys)
+    every_row = np.arange(rows)
+    knee_rows = np.arange(n_windows) * n_tokens + knee_index
     spatial_norm_w, spatial_norm_b, temporal_norm_w, temporal_norm_b = encoder_norms
     for layer in range(n_layers):
         h = _spatial_block(h, n_windows, n_heads, spatial, layer)
         h = layer_norm(h, spatial_norm_w, spatial_norm_b, BLOCK_EPS)
         if layer == 0 and temporal_pos.shape[0]:  # the window model's position of its last frame
             h = h + temporal_pos[n_cached]
+        queried = knee_rows if centred and layer == n_layers - 1 else every_row
         h = _temporal_block(h, keys[layer], values[layer], span_bias[layer], new_keys[layer], new_values[layer],
-                            temporal, layer)  # fmt: skip
-        h = layer_norm(h, temporal_norm_w, temporal_norm_b, BLOCK_EPS)
+                            temporal, layer, queried)  # fmt: skip
+        h = layer_norm(h, temporal_norm_w, temporal_norm_b, BLOCK_EPS)  # (B·T, D), a point model's (B, D)
     mean_decoder, logvar_decoder, sample_decoder = decoders
-    mean = _decode(h, mean_decoder)  # (B·T, C)
-    logvar = _decode(h, logvar_decoder)  # (B·T, 1)
-    raw = _decode(np.concatenate((h, mean, logvar), axis=1), sample_decoder)  # (B·T, N·C)
+    mean = _decode(h, mean_decoder)  # (rows of h, C)
+    logvar = _decode(h, logvar_decoder)  # (rows of h, 1)
+    raw = _decode(np.concatenate((h, mean, logvar), axis=1), sample_decoder)  # (rows of h, N·C)
     out = np.empty((n_windows, n_samples, channels), dtype=np.float32)
     for b in range(n_windows):
-        spread = 0.0  # std(S) over the samples, averaged over the frame's tokens and channels
-        for t in range(n_tokens):
-            for c in range(channels):
-                row, total = b * n_tokens + t, 0.0
-                for i in range(n_samples):
-                    total += raw[row, i * channels + c]
-                average, square = total / n_samples, 0.0
-                for i in range(n_samples):
-                    square += (raw[row, i * channels + c] - average) ** 2
-                spread += math.sqrt(square / (n_samples - 1))  # torch.std: Bessel's correction
+        spread = 0.0  # a sampling model's std(S) over the samples, averaged over the frame's tokens and channels
+        if not centred:
+            for t in range(n_tokens):
+                for c in range(channels):
+                    row, total = b * n_tokens + t, 0.0
+                    for i in range(n_samples):
+                        total += raw[row, i * channels + c]
+                    average, square = total / n_samples, 0.0
+                    for i in range(n_samples):
+                        square += (raw[row, i * channels + c] - average) ** 2
+                    spread += math.sqrt(square / (n_samples - 1))  # torch.std: Bessel's correction
         spread = max(spread / (n_tokens * channels), 1e-6)
-        knee = b * n_tokens + knee_index
+        knee = b if centred else b * n_tokens + knee_index
         sigma = math.exp(0.5 * logvar[knee, 0])
         for c in range(channels):
             centre, scale = 0.0, spread
