@@ -1,8 +1,8 @@
 """What the accuracy levers cost the serving path: one span-model frame per device, by model shape.
 
 For each shape (the shipped `full-stream`: span 7 over a 25-frame window; a gait cycle of context:
-span 15 over 57 frames; a point model; ensembles of two and three span-7 seeds; the shipped `full`,
-two point gait-cycle models, and the same two 48 features wide) a model with
+span 15 over 57 frames; a point model; ensembles of two and three span-7 seeds; two point gait-cycle
+models, and the same two 48 features wide, the shipped `full`) a model with
 random weights (the cost does not depend on them) streams frames for 1 and 8 devices through
 ``aepm.serving``; prints the median and 99th percentile per call. The left knee's symmetry
 correction (aepm/left_knee_bias.py) adds one update per frame and device after the model's pass.
@@ -32,8 +32,8 @@ SHAPES: dict[str, tuple[dict, int]] = {
     "point model (span 7)": ({"temporal_span": 7, "point_estimate": True}, 1),
     "ensemble of 2 (span 7)": ({"temporal_span": 7}, 2),
     "ensemble of 3 (span 7)": ({"temporal_span": 7}, 3),
-    "shipped full: ensemble of 2 point gait-cycle models": (POINT_GAIT_CYCLE, 2),
-    "wider: ensemble of 2, 48 features a token": (POINT_GAIT_CYCLE | {"embed_dim": 48}, 2),
+    "ensemble of 2 point gait-cycle models (32 features a token)": (POINT_GAIT_CYCLE, 2),
+    "shipped full: the same, 48 features a token (combined)": (POINT_GAIT_CYCLE | {"embed_dim": 48}, 2),
 }
 
 
