@@ -2,11 +2,11 @@
 
 With its prefix's keys and values cached, finishing a window from its last frame is sixteen
 tokens through four spatial and four single-query temporal blocks and the three decoders: about
-1.4 M multiply-adds (a point model's last temporal block and decoders run for the knee token alone:
-25 % less time for the shipped `full`). ONNX Runtime runs that as some 320 operators, a microsecond or two of
-dispatch each, and after the pause between two frames (caches gone cold) 2-3 times slower than
-back to back; here it is one compiled pass, its matrix products in BLAS, the rest in loops over
-the few dozen numbers each step touches.
+1.4 M multiply-adds (a point model's last temporal block and decoders run for the knee token
+alone: 25 % less time for the shipped `full`). ONNX Runtime runs that as some 320 operators, a
+microsecond or two of dispatch each, and after the pause between two frames (caches gone cold)
+2-3 times slower than back to back; here it is one compiled pass, its matrix products in BLAS,
+the rest in loops over the few dozen numbers each step touches.
 
 ``AEPM.next_frame_estimates`` and ``AEPM.stream_estimates`` stay the reference: ``NextFrameStep``
 equals them to 1e-5 (``tests/test_aepm.py``). Shapes: B windows, T tokens, C channels, D
