@@ -12,6 +12,7 @@ person.
 import hashlib
 import tomllib
 from fnmatch import fnmatch
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -86,13 +87,22 @@ def person_fold_files(root: str | Path, fold: int, datasets: tuple[str, ...] = D
 
 def person_of(file: DatasetFile) -> str | None:
     """Who is recorded in ``file``, as the folds name people: ``h36m/S9``, ``cmu/07`` (one person in
-    cmu_bvh and cmu_amc alike), ``hdm05/bd``; None where the data do not say (cmu_expmap's
-    folders, the Bandai styles)."""
+    cmu_bvh and cmu_amc alike), ``hdm05/bd``, ``bandai2/masculine-normal`` (an actor by the style
+    group ``splits.toml`` gives it); None where the data do not say (cmu_expmap's folders,
+    bandai1's styles)."""
     if file.dataset in ("cmu_bvh", "cmu_amc"):
         return f"cmu/{file.subject}"
     if file.dataset in ("h36m", "hdm05"):
         return f"{file.dataset}/{file.subject}"
-    return None
+    actor = _actors(file.dataset).get(file.subject)
+    return f"{file.dataset}/{actor}" if actor else None
+
+
+@cache
+def _actors(dataset: str) -> dict[str, str]:
+    """Style -> actor, for a dataset whose files name styles and ``splits.toml`` the actor behind each."""
+    groups = _rules().get(dataset, {}).get("actors", {})
+    return {style: actor for actor, styles in groups.items() for style in styles}
 
 
 def _split_of(relative: str, rule: dict) -> str | None:

@@ -10,7 +10,9 @@ people it never saw, stand in for the shipped one).
 Every recording goes through AEPM and the thigh estimator twice, from mocap joint angles and
 through the IMU front end, so that one calibration holds for both inputs. The sources are fitted
 first; the fused output is fitted on the filter run with the calibrated sources. Every recording
-weighs alike, as in the evaluation's averages.
+weighs alike, as in the evaluation's averages; or, with ``weigh_people``, every person alike (and
+every recording alike within a person), so that one person of many recordings does not make the
+fit theirs.
 """
 
 from dataclasses import dataclass, replace
@@ -29,7 +31,7 @@ from fusion.left_stride import left_stride_series
 from fusion.offline import KneeSeries, aepm_series, fuse_series, thigh_in_gait_flags, thigh_series
 from fusion.thigh import ThighRegressor
 from fusion.variance import Posture, SourceCalibrations, VarianceModel, calibration_figures, fit_variance
-from imu_pose.datasets import DatasetFile
+from imu_pose.datasets import DatasetFile, describe
 from imu_pose.noise import NoiseProfile
 
 
@@ -136,6 +138,21 @@ def recording_weights(series: list[HeldOutSeries]) -> np.ndarray:
     return np.concatenate([np.full(len(s.truth_deg), 1.0 / len(s.truth_deg)) for s in series])
 
 
+def person_weights(series: list[HeldOutSeries]) -> np.ndarray:
+    """Per frame, one over its recording's length and over its person's number of series: every
+    person counts alike, and within a person every recording (``aepm.splits.person_of``)."""
+    people = [person_of_series(s) for s in series]
+    n_series = {who: people.count(who) for who in set(people)}
+    return np.concatenate([np.full(len(s.truth_deg), 1.0 / (len(s.truth_deg) * n_series[who]))
+                           for s, who in zip(series, people, strict=True)])  # fmt: skip
+
+
+def person_of_series(series: HeldOutSeries) -> str:
+    """Who is recorded in a held-out series: a person where the data name one, else its file."""
+    file = describe(series.source)
+    return (person_of(file) if file else None) or series.source
+
+
 def _left_stride(series: HeldOutSeries) -> KneeSeries:
     """The left-stride source's raw series on a recording, as the filter computes it frame by frame."""
     if series.left_knee_deg is None:
@@ -148,13 +165,16 @@ def fit_from_series(
     settings: FusionSettings | None = None,
     posture: bool = False,
     left_stride: bool = False,
+    weigh_people: bool = False,
 ) -> tuple[SourceCalibrations, dict]:
-    """Calibrations and, per source, the held-out figures before and after. ``posture``: the models
-    read each source's own estimate and the gait flag too (``fusion.variance.VarianceModel``).
-    ``left_stride``: the left knee half a stride earlier is a third source, its variance fitted on
-    the frames the filter takes it (in gait, with an estimate)."""
+    """Calibrations and, per source, the held-out figures before and after (every recording alike).
+    ``posture``: the models read each source's own estimate and the gait flag too
+    (``fusion.variance.VarianceModel``). ``left_stride``: the left knee half a stride earlier is a
+    third source, its variance fitted on the frames the filter takes it (in gait, with an
+    estimate). ``weigh_people``: the fit weighs every person alike, not every recording."""
     settings = settings or FusionSettings()
     weights = recording_weights(series)
+    fit_weights = person_weights(series) if weigh_people else weights
     # The raw sources through the filter: the disagreement each frame's calibration reads.
     raw = [fuse_series(s.aepm, s.thigh, settings, SourceCalibrations()) for s in series]
     disagreement = np.concatenate([f.disagreement_deg2 for f in raw])
@@ -165,7 +185,7 @@ def fit_from_series(
         errors, var = _pooled(series, source)
         flexion = np.concatenate([getattr(s, source).mean_deg for s in series])
         seen = Posture(flexion, out_of_gait) if posture else None
-        fitted[source] = fit_variance(errors, var, disagreement, weights, seen)
+        fitted[source] = fit_variance(errors, var, disagreement, fit_weights, seen)
         calibrated = fitted[source].apply(var, disagreement, flexion, out_of_gait)
         figures[source] = _figures(errors, var, calibrated, weights)
     if left_stride:
@@ -174,7 +194,7 @@ def fit_from_series(
         errors = mean - np.concatenate([s.truth_deg for s in series])
         taken = np.isfinite(mean) & ~out_of_gait
         seen = Posture(mean[taken], out_of_gait[taken]) if posture else None
-        fitted["left"] = fit_variance(errors[taken], var[taken], disagreement[taken], weights[taken], seen)
+        fitted["left"] = fit_variance(errors[taken], var[taken], disagreement[taken], fit_weights[taken], seen)
         calibrated = fitted["left"].apply(var[taken], disagreement[taken], mean[taken], out_of_gait[taken])
         figures["left"] = _figures(errors[taken], var[taken], calibrated, weights[taken])
     sources_only = SourceCalibrations(aepm=fitted["aepm"], thigh=fitted["thigh"], left=fitted.get("left"))
@@ -185,7 +205,7 @@ def fit_from_series(
     var = np.concatenate([f.fused.var_deg2 for f in fused])  # the filter's own: no output model yet
     flexion = np.concatenate([f.fused.mean_deg for f in fused])
     seen = Posture(flexion, out_of_gait) if posture else None
-    fitted["fused"] = fit_variance(errors, var, disagreement, weights, seen)
+    fitted["fused"] = fit_variance(errors, var, disagreement, fit_weights, seen)
     figures["fused"] = _figures(errors, var, fitted["fused"].apply(var, disagreement, flexion, out_of_gait), weights)
     figures["mean_nis"] = float(np.mean([f.counters.mean_nis for f in fused]))
     figures["n_recordings"] = len({s.source for s in series})

@@ -7,28 +7,36 @@ variance on that person's recordings through the IMU path.
     python scripts/variance_people.py thigh-series --thigh more   # thigh series of training/thigh-more, -f0-more
     python scripts/variance_people.py score --thigh more           # on the chosen pool: that thigh against the shipped
     python scripts/variance_people.py score --posture              # on the wider pool: the variance reading the posture
+    python scripts/variance_people.py collect-shipped               # the shipped calibration's pool (about 15 min)
+    python scripts/variance_people.py score --weigh-people          # on it: every person alike in the fit
 
 The shipped pool is the calibration people (S11, CMU 16, through the shipped models) and S1
 (through the fold-0 ensemble and ``training/thigh-fold``); the wider pool is the calibration people
 and all of person fold 0 (through the fold-0 ensemble and ``training/thigh-f0``, trained without
-fold 0). The serving settings are the shipped calibration's (its left-knee correction). Nothing
-here reads a test person.
+fold 0). The serving settings are the shipped calibration's (its left-knee correction). Those pools
+were the calibration of the ensemble shipped on 2026-12-21; ``collect-shipped`` gathers the pool of
+today's ``variance-full.json`` (the calibration people through the shipped models, person fold 2
+through its fold models, as its record names them), on which ``score --weigh-people`` judges
+weighing every person alike in the fit ("Each person alike in the variance fit"). Nothing here
+reads a test person.
 """
 
 import argparse
+import hashlib
 import json
 import pickle
 import statistics
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from aepm.splits import person_of
 from aepm.weights import load_model
 from aepm.windows import track_from_file, track_from_imu
-from fusion.fit_variance import HeldOutSeries, collect_held_out, fit_from_series, recording_weights
+from fusion.fit_variance import HeldOutSeries, collect_held_out, fit_from_series, person_of_series, recording_weights
 from fusion.kalman import FusionSettings
 from fusion.offline import fuse_series, thigh_series
 from fusion.thigh_training import load_thigh
@@ -43,14 +51,19 @@ FOLD_AEPM = "training/levers/ensembles/more-people-f0-s01/ensemble.pt"
 SHIPPED_POOL_THIGH = "training/thigh-fold/thigh.pt"  # trained without S1 and the calibration people
 WIDER_POOL_THIGH = "training/thigh-f0/thigh.pt"  # trained without fold 0 and the calibration people
 CALIBRATION_FILE = "fusion/weights/variance-full.json"
+# The pool of today's calibration (its record's fold weights, checked by their sha256 on collecting)
+SHIPPED_POOL_FOLD = 2
+SHIPPED_POOL_MODELS = {
+    "aepm": "training/levers/ensembles/point-gait-cycle-combined-f2-s01/ensemble.pt",
+    "thigh": "training/thigh-f2/thigh.pt",
+}
 MAX_RMSE_RISE_DEG = 0.1
 N_FRAMES = 25  # the window of the shipped full model (and its fold ensemble): the frames scored
 
 
 def person(series: HeldOutSeries) -> str:
-    described = describe(series.source)
-    who = person_of(described) if described else None
-    if who is None:
+    who = person_of_series(series)
+    if who == series.source:
         raise ValueError(f"{series.source}: no person known for this recording")
     return who
 
@@ -73,6 +86,27 @@ def collect(data_root: Path) -> None:
         print(f"{name}: {len(series)} series", flush=True)
 
 
+def collect_shipped(data_root: Path) -> None:
+    """The pool the shipped calibration was fitted on: the calibration people through the shipped
+    models, person fold 2 through the fold models its record names (same files, by sha256)."""
+    record = json.loads((ROOT / CALIBRATION_FILE).read_text())
+    for source, path in SHIPPED_POOL_MODELS.items():
+        if hashlib.sha256((ROOT / path).read_bytes()).hexdigest() != record["fold_weights"][source]["sha256"]:
+            raise SystemExit(f"{path}: not the fold model {CALIBRATION_FILE} was fitted with")
+    if f"--fold-people {SHIPPED_POOL_FOLD}" not in record["command"]:
+        raise SystemExit(f"{CALIBRATION_FILE}: not fitted on person fold {SHIPPED_POOL_FOLD}")
+    bias = load_calibrations(ROOT / CALIBRATION_FILE).left_knee_bias
+    noise = NOISE_PROFILES["mems"]
+    series = collect_held_out(load_model(ROOT / SHIPPED["aepm"]), load_thigh(ROOT / SHIPPED["thigh"]), "full",
+                              data_root, noise, 0, "calibration", bias)  # fmt: skip
+    series += collect_held_out(load_model(ROOT / SHIPPED_POOL_MODELS["aepm"]),
+                               load_thigh(ROOT / SHIPPED_POOL_MODELS["thigh"]), "full", data_root, noise, 0,
+                               "fold", bias, SHIPPED_POOL_FOLD)  # fmt: skip
+    (ROOT / OUT).mkdir(parents=True, exist_ok=True)
+    (ROOT / OUT / "shipped-pool.pkl").write_bytes(pickle.dumps(series))
+    print(f"shipped-pool: {len(series)} series of {len({person(s) for s in series})} people", flush=True)
+
+
 def _load(name: str) -> list[HeldOutSeries]:
     path = ROOT / OUT / f"{name}.pkl"
     if not path.exists():
@@ -80,10 +114,10 @@ def _load(name: str) -> list[HeldOutSeries]:
     return pickle.loads(path.read_bytes())  # written by `collect` above, on this machine
 
 
-def _scored(series: list[HeldOutSeries], pool: list[HeldOutSeries], posture: bool = False) -> dict:
-    """The fused estimate of ``series`` (IMU input) with variances fitted on ``pool`` (reading the
-    posture too with ``posture``)."""
-    calibrations, _ = fit_from_series(pool, posture=posture)
+def _scored(series: list[HeldOutSeries], pool: list[HeldOutSeries], fit: dict) -> dict:
+    """The fused estimate of ``series`` (IMU input) with variances fitted on ``pool`` (``fit``: the
+    options of ``fit_from_series``, e.g. reading the posture too)."""
+    calibrations, _ = fit_from_series(pool, **fit)
     settings = FusionSettings()
     imu = [s for s in series if s.input == "imu"]
     fused = [fuse_series(s.aepm, s.thigh, settings, calibrations).fused for s in imu]
@@ -111,22 +145,30 @@ def _table(rows: dict[str, dict[str, dict]], column: str) -> tuple[str, dict[str
     return "\n".join(lines), means
 
 
+_SHARED: dict = {}  # the series and options, inherited by the forked workers of _leave_one_person_out
+
+
+def _person_row(who: str) -> dict:
+    evaluated, pools, options = _SHARED["evaluated"], _SHARED["pools"], _SHARED["options"]
+    mine = {v: [s for s in evaluated[v] if person(s) == who] for v in pools}
+    others = {v: [s for s in pools[v] if person(s) != who] for v in pools}
+    row = {v: _scored(mine[v], others[v], options.get(v, {})) for v in pools}
+    print(who, json.dumps({k: round(r["distance"], 2) for k, r in row.items()}), flush=True)
+    return row
+
+
 def _leave_one_person_out(
     evaluated: dict[str, list[HeldOutSeries]],
     pools: dict[str, list[HeldOutSeries]],
-    posture: frozenset[str] = frozenset(),
+    options: dict[str, dict] | None = None,
 ) -> dict:
     """Per person of ``evaluated`` (per variant, that person's series), each variant's pool fitted
-    without the person (reading the posture for the variants in ``posture``) and scored on the
-    person's series of the same variant."""
+    without the person (with that variant's ``fit_from_series`` options) and scored on the
+    person's series of the same variant; two people at a time, one a core."""
     people = sorted({person(s) for s in next(iter(evaluated.values()))})
-    rows = {}
-    for who in people:
-        mine = {v: [s for s in evaluated[v] if person(s) == who] for v in pools}
-        others = {v: [s for s in pools[v] if person(s) != who] for v in pools}
-        rows[who] = {v: _scored(mine[v], others[v], v in posture) for v in pools}
-        print(who, json.dumps({k: round(r["distance"], 2) for k, r in rows[who].items()}), flush=True)
-    return rows
+    _SHARED.update(evaluated=evaluated, pools=pools, options=options or {})
+    with ProcessPoolExecutor(2, mp_context=get_context("fork")) as workers:
+        return dict(zip(people, workers.map(_person_row, people), strict=True))
 
 
 def _series_sets(thigh: str) -> tuple[list[HeldOutSeries], list[HeldOutSeries], list[HeldOutSeries]]:
@@ -138,6 +180,23 @@ def _series_sets(thigh: str) -> tuple[list[HeldOutSeries], list[HeldOutSeries], 
     return _load(f"calibration-{thigh}"), [s for s in fold0 if person(s) == "h36m/S1"], fold0
 
 
+def score_weigh_people() -> None:
+    """On the shipped calibration's pool: every recording alike in the fit (shipped) against every
+    person alike."""
+    pool = _load("shipped-pool")
+    pools = {"recordings": pool, "people": pool}
+    rows = _leave_one_person_out(pools, pools, {"people": {"weigh_people": True}})
+    table, means = _table(rows, "fit weighs")
+    candidate, shipped = means["people"], means["recordings"]
+    ships = (candidate["distance"] < shipped["distance"]
+             and candidate["rmse_deg"] <= shipped["rmse_deg"] + MAX_RMSE_RISE_DEG)  # fmt: skip
+    print(f"{table}\n\nEach person alike: mean distance {candidate['distance']:.2f} against "
+          f"{shipped['distance']:.2f}, fused RMSE {candidate['rmse_deg']:.2f} against {shipped['rmse_deg']:.2f}: "
+          + ("ships" if ships else "does not ship"))  # fmt: skip
+    out = ROOT / OUT / "score-weigh-people.json"
+    out.write_text(json.dumps({"rows": rows, "means": means, "ships": ships}, indent=2) + "\n")
+
+
 def score(thigh: str | None, posture: bool = False) -> None:
     """Without ``thigh``: the shipped pool against the wider one. With it: on the pool that rule
     chose, the shipped thigh estimator's series against the ``thigh`` variant's. With ``posture``:
@@ -146,7 +205,7 @@ def score(thigh: str | None, posture: bool = False) -> None:
     if posture:
         calibration, _, fold0 = _series_sets("")
         pools = {"shipped": calibration + fold0, "posture": calibration + fold0}
-        rows = _leave_one_person_out(pools, pools, frozenset({"posture"}))
+        rows = _leave_one_person_out(pools, pools, {"posture": {"posture": True}})
         table, means = _table(rows, "variance")
         candidate, shipped = means["posture"], means["shipped"]
         ships = (candidate["distance"] < shipped["distance"]
@@ -201,15 +260,20 @@ def thigh_series_of(thigh: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("action", choices=("collect", "thigh-series", "score"))
+    parser.add_argument("action", choices=("collect", "collect-shipped", "thigh-series", "score"))
     parser.add_argument("--data", type=Path, help="the shared data folder (default: ../shared/data)")
     parser.add_argument("--thigh", help="a thigh variant (training/thigh-<T>, thigh-f0-<T>): more", default=None)
     parser.add_argument("--posture", action="store_true", help="score: the variance reading the posture too")
+    parser.add_argument("--weigh-people", action="store_true", help="score: on the shipped pool, each person alike")
     args = parser.parse_args()
     if args.action == "collect":
         collect(require_data_root(args.data))
+    elif args.action == "collect-shipped":
+        collect_shipped(require_data_root(args.data))
     elif args.action == "thigh-series":
         thigh_series_of(args.thigh or "more")
+    elif args.weigh_people:
+        score_weigh_people()
     else:
         score(args.thigh, args.posture)
 

@@ -56,7 +56,8 @@ def _fit_variance(args: argparse.Namespace) -> int:
         held_out += collect_held_out(model, thigh, args.sensors, data_root, noise, args.seed, split, bias, people)
     if args.fit_range:
         held_out, bias = with_fitted_range(held_out, bias, args.split)
-    calibrations, figures = fit_from_series(held_out, posture=args.posture, left_stride=args.left_stride)
+    calibrations, figures = fit_from_series(held_out, posture=args.posture, left_stride=args.left_stride,
+                                            weigh_people=args.weigh_people)  # fmt: skip
     calibrations = replace(calibrations, left_knee_bias=bias)  # the correction the fit saw, on the file
     out = args.out or default_calibrations(args.sensors)
     record = {
@@ -69,6 +70,7 @@ def _fit_variance(args: argparse.Namespace) -> int:
                    + (" --fit-range" if args.fit_range else "")
                    + (" --posture" if args.posture else "")
                    + (" --left-stride" if args.left_stride else "")
+                   + (" --weigh-people" if args.weigh_people else "")
                    + (f" --out {out}" if args.out else ""),
         "split": args.split, "inputs": ["angles", "imu"],
         "aepm_weights": {"path": Path(aepm_path).name, "sha256": sha256(aepm_path)},
@@ -152,6 +154,10 @@ def add_fusion_commands(commands: argparse._SubParsersAction) -> None:
     fit.add_argument(
         "--left-stride", action="store_true",
         help="fit the left knee half a stride earlier as a third source (fusion/left_stride.py) too",
+    )  # fmt: skip
+    fit.add_argument(
+        "--weigh-people", action="store_true",
+        help="the fit weighs every person alike (every recording alike within a person), not every recording",
     )  # fmt: skip
     fit.add_argument("--out", type=Path, help="default: fusion/weights/variance-<sensors>.json")
     fit.set_defaults(run=_fit_variance)

@@ -178,7 +178,9 @@ def test_person_of_names_people_as_the_folds_do():
     assert person_of(file("h36m", "S9")) == "h36m/S9"
     assert person_of(file("cmu_bvh", "07")) == person_of(file("cmu_amc", "07")) == "cmu/07"
     assert person_of(file("hdm05", "bd")) == "hdm05/bd"
-    assert person_of(file("cmu_expmap", "train")) is None and person_of(file("bandai2", "feminine")) is None
+    assert person_of(file("bandai2", "masculine")) == person_of(file("bandai2", "normal")) == "bandai2/masculine-normal"
+    assert person_of(file("bandai2", "youthful")) == "bandai2/feminine-youthful"
+    assert person_of(file("cmu_expmap", "train")) is None and person_of(file("bandai1", "tired")) is None
 
 
 def test_person_fold_captures_hold_each_capture_of_the_fold_once(data_root):

@@ -212,3 +212,36 @@ def test_a_fit_reading_the_posture_widens_the_variance_where_the_thigh_is_out_of
         var = np.concatenate([c.var_deg2 for c in calibrated])
         coverage[name] = calibration_figures(errors[out_of_gait], var[out_of_gait])["coverage_2sigma"]
     assert coverage["plain"] < 0.9 and coverage["posture"] == pytest.approx(0.954, abs=0.02)
+
+
+def test_a_fit_weighing_people_alike_is_not_one_persons_of_many_recordings():
+    """Eight short recordings of one Bandai actor (two styles, one person) with small errors and one
+    recording each of two Human3.6M people with large ones: every recording alike, the fit is the
+    actor's and covers the other two poorly; every person alike, it covers them far better."""
+    from fusion.fit_variance import HeldOutSeries, fit_from_series, person_weights
+    from fusion.kalman import FusionSettings
+    from fusion.offline import KneeSeries, fuse_series
+
+    rng = np.random.default_rng(3)
+    t = np.arange(1000) / 50.0
+    sources = [f"/data/bandai2/dataset-2_walk_{style}_00{k}.bvh" for k in range(4) for style in ("normal", "masculine")]
+    sources += ["/data/h36m/S8/walking_1.txt", "/data/h36m/S9/walking_1.txt"]
+    series = []
+    for source in sources:
+        error_sd_deg = 9.0 if "h36m" in source else 2.0
+        truth = 40.0 + 30.0 * np.sin(2 * np.pi * 0.9 * t + rng.uniform(0, 6))
+        drift = np.convolve(rng.normal(0.0, error_sd_deg, len(t) + 24), np.ones(25) / 5.0, "valid")
+        aepm = KneeSeries(truth + drift, np.full(len(t), 9.0))
+        thigh = KneeSeries(truth + rng.normal(0.0, 6.0, len(t)), np.full(len(t), 16.0), np.ones(len(t), bool))
+        series.append(HeldOutSeries(source, "angles", "fold", truth, aepm, thigh))
+    weights = person_weights(series)
+    per_series = [w.sum() for w in np.split(weights, len(series))]
+    assert sum(per_series[:8]) == pytest.approx(per_series[8]) == pytest.approx(per_series[9])  # a third each
+    hard = series[8:]
+    errors = np.concatenate([s.aepm.mean_deg - s.truth_deg for s in hard])
+    coverage = {}
+    for weigh_people in (False, True):
+        calibrations, _ = fit_from_series(series, weigh_people=weigh_people)
+        var = np.concatenate([fuse_series(s.aepm, s.thigh, FusionSettings(), calibrations).aepm.var_deg2 for s in hard])
+        coverage[weigh_people] = calibration_figures(errors, var)["coverage_2sigma"]
+    assert coverage[False] < 0.8 and coverage[True] > coverage[False] + 0.1
