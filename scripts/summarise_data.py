@@ -3,36 +3,25 @@
 
 python scripts/summarise_data.py [DATA_ROOT]
 
-People: Human3.6M subjects, CMU subjects (cmu_bvh and cmu_amc count the same person once), HDM05
-actors and Bandai dataset-2's two actors here (masculine + normal, feminine + youthful: the style
-groups its root offsets fall into). cmu_expmap names no subjects and bandai1 no actors: "?".
+People, as ``aepm.splits.person_of`` names them: Human3.6M subjects, CMU subjects (cmu_bvh and
+cmu_amc count the same person once), HDM05 actors and Bandai dataset-2's two actors (masculine +
+normal, feminine + youthful: the style groups its root offsets fall into). cmu_expmap names no
+subjects and bandai1 no actors: "?".
 """
 
 import sys
 import time
 from pathlib import Path
 
-from aepm.splits import split_files
+from aepm.splits import person_of, split_files
 from imu_pose.datasets import DATASETS, DatasetFile, default_data_root, discover
 from imu_pose.recording import load_recording
 
 SPLITS = ("train", "validation", "test", "calibration")
-BANDAI2_ACTOR = {"masculine": "A", "normal": "A", "feminine": "B", "youthful": "B"}
-
-
-def person(file: DatasetFile) -> str | None:
-    """Who was captured, where the folder says; ``None`` where it does not."""
-    if file.dataset in ("cmu_bvh", "cmu_amc"):
-        return f"cmu {file.subject}"
-    if file.dataset == "bandai2":
-        return f"bandai2 actor {BANDAI2_ACTOR.get(file.subject, file.subject)}"
-    if file.dataset in ("h36m", "hdm05"):
-        return f"{file.dataset} {file.subject}"
-    return None
 
 
 def _people(files: list[DatasetFile]) -> str:
-    named = {person(f) for f in files}
+    named = {person_of(f) for f in files}
     known = len(named - {None})
     return f"{known}" + ("+?" if None in named else "")
 
