@@ -33,7 +33,7 @@ from aepm.windows import (
     token_statistics,
     track_from_file,
 )
-from imu_pose.datasets import DATASETS
+from imu_pose.datasets import DATASETS, describe
 
 # The paper preset reads Human3.6M only. ALL_DATASETS are the folders the shipped models were
 # trained on, and what an empty ``datasets`` setting means, so that runs, model cards and variance
@@ -147,6 +147,11 @@ def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
     return [track_from_file(f, settings.preset) for f in files]
 
 
+def _dataset_of(source: str) -> str:
+    file = describe(source)
+    return file.dataset if file else "other"
+
+
 def loss_weights(config: AEPMConfig, settings: TrainSettings) -> torch.Tensor:
     """(F, T, 1) weights summing to one, the knee token emphasised, and the frames that see a whole
     window: a window's last, or a sequence's frames from the 25th on."""
@@ -227,8 +232,8 @@ def point_loss(
 
 
 @torch.no_grad()
-def validation_rmse_deg(model: AEPM, sampler: WindowSampler, starts: np.ndarray, preset: str) -> float:
-    """Right-knee flexion RMSE of the mean estimate on the windows' last frames."""
+def validation_errors_deg(model: AEPM, sampler: WindowSampler, starts: np.ndarray, preset: str) -> np.ndarray:
+    """(W,) right-knee flexion error of the mean estimate on each window's last frame."""
     model.eval()
     errors = []
     for i in range(0, len(starts), 512):
@@ -238,7 +243,15 @@ def validation_rmse_deg(model: AEPM, sampler: WindowSampler, starts: np.ndarray,
         truth = windows[:, -1, model.config.knee_index].numpy()
         errors.append(flexion_from_knee_token(knee, preset) - flexion_from_knee_token(truth, preset))
     model.train()
-    return float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
+    return np.concatenate(errors)
+
+
+def rmse_by_dataset_deg(errors_deg: np.ndarray, datasets: list[str]) -> dict[str, float]:
+    """The RMSE of each dataset's windows. The validation figure pools windows, so the folder with
+    the most frames (Bandai dataset-2's held-out actor) sets most of it; this says how the others
+    fare, for a choice of the epoch on them (docs/results/levers.md)."""
+    labels = np.array(datasets)
+    return {d: float(np.sqrt(np.mean(errors_deg[labels == d] ** 2))) for d in sorted(set(datasets))}
 
 
 class _Progress:
@@ -285,6 +298,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     sampler = WindowSampler(train_tracks, settings.sequence_frames or config.n_frames)
     validation = WindowSampler(validation_tracks, config.n_frames)
     validation_starts = validation.epoch(settings.seed + 10_000, settings.validation_windows, len(validation))[0]
+    validation_datasets = [_dataset_of(source) for source in validation.sources_of(validation_starts)]
 
     torch.manual_seed(settings.seed)
     model = AEPM(config)
@@ -381,7 +395,8 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
             progress.update(done, float(np.mean(losses[-50:])))
         train_s = time.perf_counter() - epoch_start
         kept = model if averaged is None else averaged.module  # the weights validated and shipped
-        rmse = validation_rmse_deg(kept, validation, validation_starts, settings.preset)
+        errors_deg = validation_errors_deg(kept, validation, validation_starts, settings.preset)
+        rmse = float(np.sqrt(np.mean(errors_deg**2)))
         # What ships must be a best-of-N model, whose samples spread (stage one's collapse onto
         # the mean: no variance); from stage two on, a stage-one best no longer counts.
         stage_one_best = best_of_n and state["best_epoch"] < settings.stage_two_epoch
@@ -394,6 +409,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         record = {
             "epoch": epoch, "stage": 2 if best_of_n else 1, "lr": lr, "train_loss": float(np.mean(losses)),
             "validation_rmse_deg": rmse, "best_rmse_deg": state["best_rmse_deg"],
+            "validation_rmse_by_dataset_deg": rmse_by_dataset_deg(errors_deg, validation_datasets),
             "windows_per_s": done / train_s, "wall_s": state["wall_s"],
         }  # fmt: skip
         with metrics_path.open("a") as log:

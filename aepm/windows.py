@@ -141,11 +141,17 @@ class WindowSampler:
             raise ValueError(f"no recording has {n_frames} frames")
         self.n_frames = n_frames
         self.tokens = np.concatenate([t.tokens for t in usable])  # (ΣF, T, 3)
+        self.sources = [t.source for t in usable]
         starts, offset = [], 0
         for track in usable:
             starts.append(offset + np.arange(len(track.tokens) - n_frames + 1))
             offset += len(track.tokens)
         self.starts = np.concatenate(starts)  # first frame of every window
+        self._track_ends = np.cumsum([len(t.tokens) for t in usable])
+
+    def sources_of(self, starts: np.ndarray) -> list[str]:
+        """The recording each window beginning at ``starts`` is cut from."""
+        return [self.sources[i] for i in np.searchsorted(self._track_ends, starts, side="right")]
 
     def __len__(self) -> int:
         return len(self.starts)

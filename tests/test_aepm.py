@@ -237,6 +237,8 @@ def test_training_resumes_exactly_and_learns(tmp_path, ema_decay, sequences):
         torch.testing.assert_close(a[name], b[name], atol=0, rtol=0)
     log = [json.loads(line) for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
     assert len(log) == 3 and log[1]["train_loss"] < log[0]["train_loss"]  # stage one learns
+    for epoch in log:  # one folder here: its own RMSE is the pooled one
+        assert epoch["validation_rmse_by_dataset_deg"] == {"h36m": pytest.approx(epoch["validation_rmse_deg"])}
     model = load_model(tmp_path / "straight" / "best.pt")
     assert model.config.knee_index == 2 and model.config.causal
     assert straight["best_epoch"] == 2  # the one best-of-N epoch, whatever stage one's validation gave
@@ -492,3 +494,21 @@ def test_a_run_made_before_the_datasets_setting_resumes_with_datasets_shipped():
     before = {k: v for k, v in _comparable(TrainSettings(preset="full")).items() if k != "datasets"}
     assert _with_defaults(before) == _comparable(TrainSettings(preset="full", datasets=ALL_DATASETS))
     assert _with_defaults(before) != _comparable(TrainSettings(preset="full", datasets=("h36m",)))
+
+
+def test_the_validation_windows_are_told_apart_by_their_recordings_folder():
+    """The per-dataset validation figure: each window is traced to the recording it is cut from,
+    and each folder's RMSE is of its windows alone."""
+    from aepm.train import rmse_by_dataset_deg
+    from aepm.windows import TokenTrack, WindowSampler
+
+    def track(source: str, n_frames: int) -> TokenTrack:
+        return TokenTrack(source, "walk", np.zeros((n_frames, 4, 3), np.float32), np.zeros(n_frames))
+
+    tracks = [track("/d/h36m/S8/walking_1.txt", 30), track("/d/bandai2/x.bvh", 10), track("/d/cmu_bvh/02_01.bvh", 40)]
+    sampler = WindowSampler(tracks, 25)  # the 10-frame take has no window
+    assert sampler.sources == ["/d/h36m/S8/walking_1.txt", "/d/cmu_bvh/02_01.bvh"]
+    starts = sampler.starts[[0, 5, 6, 21]]  # the h36m take's first and last windows, the cmu take's
+    assert sampler.sources_of(starts) == [tracks[0].source] * 2 + [tracks[2].source] * 2
+    figures = rmse_by_dataset_deg(np.array([3.0, 4.0, 1.0, 1.0]), ["h36m", "h36m", "cmu_bvh", "cmu_bvh"])
+    assert figures == {"cmu_bvh": 1.0, "h36m": pytest.approx(np.sqrt(12.5))}
