@@ -15,6 +15,7 @@ every recording alike within a person), so that one person of many recordings do
 fit theirs.
 """
 
+from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -142,7 +143,7 @@ def person_weights(series: list[HeldOutSeries]) -> np.ndarray:
     """Per frame, one over its recording's length and over its person's number of series: every
     person counts alike, and within a person every recording (``aepm.splits.person_of``)."""
     people = [person_of_series(s) for s in series]
-    n_series = {who: people.count(who) for who in set(people)}
+    n_series = Counter(people)
     return np.concatenate([np.full(len(s.truth_deg), 1.0 / (len(s.truth_deg) * n_series[who]))
                            for s, who in zip(series, people, strict=True)])  # fmt: skip
 
