@@ -22,7 +22,6 @@ reads a test person.
 """
 
 import argparse
-import hashlib
 import json
 import pickle
 import statistics
@@ -34,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from aepm.weights import load_model
+from aepm.weights import load_model, sha256
 from aepm.windows import track_from_file, track_from_imu
 from fusion.fit_variance import HeldOutSeries, collect_held_out, fit_from_series, person_of_series, recording_weights
 from fusion.kalman import FusionSettings
@@ -91,7 +90,7 @@ def collect_shipped(data_root: Path) -> None:
     models, person fold 2 through the fold models its record names (same files, by sha256)."""
     record = json.loads((ROOT / CALIBRATION_FILE).read_text())
     for source, path in SHIPPED_POOL_MODELS.items():
-        if hashlib.sha256((ROOT / path).read_bytes()).hexdigest() != record["fold_weights"][source]["sha256"]:
+        if sha256(ROOT / path) != record["fold_weights"][source]["sha256"]:
             raise SystemExit(f"{path}: not the fold model {CALIBRATION_FILE} was fitted with")
     if f"--fold-people {SHIPPED_POOL_FOLD}" not in record["command"]:
         raise SystemExit(f"{CALIBRATION_FILE}: not fitted on person fold {SHIPPED_POOL_FOLD}")
