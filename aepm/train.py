@@ -298,7 +298,8 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
     sampler = WindowSampler(train_tracks, settings.sequence_frames or config.n_frames)
     validation = WindowSampler(validation_tracks, config.n_frames)
     validation_starts = validation.epoch(settings.seed + 10_000, settings.validation_windows, len(validation))[0]
-    validation_datasets = [_dataset_of(source) for source in validation.sources_of(validation_starts)]
+    dataset_of = {source: _dataset_of(source) for source in validation.sources}  # each recording once
+    validation_datasets = [dataset_of[source] for source in validation.sources_of(validation_starts)]
 
     torch.manual_seed(settings.seed)
     model = AEPM(config)
