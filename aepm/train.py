@@ -22,6 +22,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from aepm.flexion_balance import FlexionBalance
 from aepm.mirror import mirror_windows
 from aepm.model import AEPM, AEPMConfig
+from aepm.person_balance import person_of_source, person_shares, window_probabilities
 from aepm.perturbation import TokenPerturbation
 from aepm.splits import split_files
 from aepm.windows import (
@@ -126,6 +127,9 @@ class TrainSettings:
     # 0: every frame's error weighs alike. p > 0: each frame's error weighs (smoothed density of its
     # true flexion over the training frames) ** -p, the mean frame one (aepm/flexion_balance.py).
     flexion_balance: float = 0.0
+    # 0: every window alike. p > 0: a window is drawn with probability ∝ (its person's windows) ** -p,
+    # so that one person with much data does not fill the epochs (aepm/person_balance.py).
+    person_balance: float = 0.0
 
     def model_config(self) -> AEPMConfig:
         return AEPMConfig(
@@ -145,6 +149,16 @@ def load_tracks(settings: TrainSettings, split: str) -> list[TokenTrack]:
     if not files:
         raise ValueError(f"no {split} files for {settings.preset} under {settings.data_root}")
     return [track_from_file(f, settings.preset) for f in files]
+
+
+def _window_draw(sampler: WindowSampler, power: float) -> np.ndarray:
+    """(windows,) each training window's probability of a draw under the person balance; the
+    people's shares go to the log, as the run's record of whom it learnt from."""
+    people = [person_of_source(source) for source in sampler.sources]
+    probabilities = window_probabilities(people, sampler.windows_per_source, power)
+    shares = person_shares(people, sampler.windows_per_source, probabilities)
+    print("person balance: " + ", ".join(f"{p} {100 * s:.1f} %" for p, s in shares.items()), file=sys.stderr)
+    return probabilities
 
 
 def _dataset_of(source: str) -> str:
@@ -317,6 +331,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         if settings.flexion_balance else None
     )  # fmt: skip
     perturbation = TokenPerturbation(max_scale=settings.perturb_scale)
+    draw = _window_draw(sampler, settings.person_balance) if settings.person_balance else None
     state = {"epoch": 0, "best_rmse_deg": math.inf, "best_epoch": -1, "wall_s": 0.0}
     if checkpoint_path.exists():
         saved = torch.load(checkpoint_path, weights_only=True)
@@ -359,7 +374,7 @@ def train(settings: TrainSettings, epochs_this_session: int | None = None) -> di
         best_of_n = epoch >= settings.stage_two_epoch
         lr = settings.lr * 0.5 * (1 + math.cos(math.pi * epoch / settings.max_epochs))
         n_samples = -(-settings.windows_per_epoch // windows_per_sample)  # windows or sequences
-        batches = sampler.epoch(settings.seed * 1_000_003 + epoch, n_samples, settings.batch_size)
+        batches = sampler.epoch(settings.seed * 1_000_003 + epoch, n_samples, settings.batch_size, draw)
         stage_label = f"epoch {epoch} stage {2 if best_of_n else 1}"
         progress = _Progress(sum(len(b) for b in batches) * windows_per_sample, stage_label)
         epoch_start, done, losses = time.perf_counter(), 0, []

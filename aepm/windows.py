@@ -142,6 +142,7 @@ class WindowSampler:
         self.n_frames = n_frames
         self.tokens = np.concatenate([t.tokens for t in usable])  # (ΣF, T, 3)
         self.sources = [t.source for t in usable]
+        self.windows_per_source = [len(t.tokens) - n_frames + 1 for t in usable]
         starts, offset = [], 0
         for track in usable:
             starts.append(offset + np.arange(len(track.tokens) - n_frames + 1))
@@ -156,10 +157,16 @@ class WindowSampler:
     def __len__(self) -> int:
         return len(self.starts)
 
-    def epoch(self, seed: int, n_windows: int, batch_size: int) -> list[np.ndarray]:
-        """Window starts for one epoch, in batches: ``n_windows`` drawn without replacement."""
+    def epoch(
+        self, seed: int, n_windows: int, batch_size: int, probabilities: np.ndarray | None = None
+    ) -> list[np.ndarray]:
+        """Window starts for one epoch, in batches: ``n_windows`` drawn without replacement, or with
+        replacement by ``probabilities`` (one a window, in ``starts``' order; aepm/person_balance.py)."""
         rng = np.random.default_rng(seed)
-        chosen = rng.permutation(len(self.starts))[: min(n_windows, len(self.starts))]
+        if probabilities is None:
+            chosen = rng.permutation(len(self.starts))[: min(n_windows, len(self.starts))]
+        else:
+            chosen = rng.choice(len(self.starts), size=n_windows, p=probabilities)
         return [self.starts[chosen[i : i + batch_size]] for i in range(0, len(chosen), batch_size)]
 
     def gather(self, starts: np.ndarray) -> np.ndarray:

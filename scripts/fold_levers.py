@@ -75,6 +75,24 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         "point-gait-cycle, wider, half the windows mirrored, input errors up to 4 times",
         [*GAIT_CYCLE, "--point-estimate", "--embed-dim", "48", "--mirror", "0.5", "--perturb-scale", "4"],
     ),
+    # On the recipe kept over folds 1 and 2: windows drawn so that each person's share of an epoch
+    # grows as the square root of their data, not in proportion (aepm/person_balance.py): one Bandai
+    # actor is 42 % of fold 1's training frames.
+    "point-gait-cycle-combined-people": (
+        "point-gait-cycle-combined, each person's share of the windows ∝ the square root of their data",
+        [
+            *GAIT_CYCLE,
+            "--point-estimate",
+            "--embed-dim",
+            "48",
+            "--mirror",
+            "0.5",
+            "--perturb-scale",
+            "4",
+            "--person-balance",
+            "0.5",
+        ],
+    ),
     # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
     # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
     # people show (the estimate's 5th percentile 17-23 deg where the truth's is 2-12).
@@ -242,8 +260,14 @@ RULE_CANDIDATES = {
     "point-gait-cycle-wide": ("point-gait-cycle", ""),
     "point-gait-cycle-perturb-4": ("point-gait-cycle", ""),
     "point-gait-cycle-combined": ("point-gait-cycle", ""),
+    "point-gait-cycle-combined-people": ("point-gait-cycle-combined", ""),
 }  # fmt: skip
 MIN_SEEDS = 3
+# Changes that must also be no worse on Human3.6M over its categories (the S5 targets' dataset):
+# the fold figure weighs Human3.6M as one dataset of three, beside two CMU sets of short walks, so a
+# change that shifts the training toward CMU could pass on CMU's gain alone (written before the
+# first of these was scored: docs/results/levers.md).
+H36M_NO_WORSE = {"point-gait-cycle-combined-people"}
 
 
 def _seed_figures(recipe: str, folds: list[int], lever: str = "") -> dict[int, dict[str, float]]:
@@ -296,16 +320,18 @@ def rule(folds: list[int], serving_folds: list[int] | None = None) -> str:
             continue
         a, b = [f["fold figure"] for f in runs.values()], [f["fold figure"] for f in base.values()]
         walk_a, walk_b = (statistics.mean(f["h36m walking"] for f in x.values()) for x in (runs, base))
+        h36m_a, h36m_b = (statistics.mean(f["h36m mean"] for f in x.values()) for x in (runs, base))
         gain = statistics.mean(b) - statistics.mean(a)
         standard_error = (statistics.stdev(a) ** 2 + statistics.stdev(b) ** 2) ** 0.5 / MIN_SEEDS**0.5
-        passes = _passes(a, b) and walk_a <= walk_b
+        passes = _passes(a, b) and walk_a <= walk_b and (recipe not in H36M_NO_WORSE or h36m_a <= h36m_b)
         if passes:
             kept.append((statistics.mean(a), recipe))
         lines.append(
             f"- {recipe}: {statistics.mean(a):.2f} ± {statistics.stdev(a):.2f} against {statistics.mean(b):.2f} ± "
             f"{statistics.stdev(b):.2f} ({base_recipe}{base_lever}); gain {gain:.2f}, its standard error "
-            f"{standard_error:.2f}; Human3.6M walking {walk_a:.2f} against {walk_b:.2f}: "
-            + ("kept" if passes else "not kept")
+            f"{standard_error:.2f}; Human3.6M walking {walk_a:.2f} against {walk_b:.2f}"
+            + (f", over its categories {h36m_a:.2f} against {h36m_b:.2f}" if recipe in H36M_NO_WORSE else "")
+            + (": kept" if passes else ": not kept")
         )
     chosen = min(kept)[1] if kept else BASE_RECIPE
     lines.append(f"Recipe: {chosen}" + (f" (not final: {', '.join(undecided)} undecided)." if undecided else "."))

@@ -80,6 +80,8 @@ def _train(args: argparse.Namespace) -> int:
         raise ValueError(f"--drop-path is a probability, at least 0 and below 1, not {args.drop_path}")
     if not 0 <= args.flexion_balance <= 1:
         raise ValueError(f"--flexion-balance is a power between 0 and 1, not {args.flexion_balance}")
+    if not 0 <= args.person_balance <= 1:
+        raise ValueError(f"--person-balance is a power between 0 and 1, not {args.person_balance}")
     if args.embed_dim <= 0 or args.embed_dim % _TRAIN_DEFAULTS.n_heads:
         raise ValueError(
             f"--embed-dim is a width divisible by the {_TRAIN_DEFAULTS.n_heads} heads, not {args.embed_dim}"
@@ -104,6 +106,7 @@ def _train(args: argparse.Namespace) -> int:
         early_frame_weight=args.early_frame_weight, datasets=_datasets(args),
         leave_out_fold=args.leave_out_fold, window_frames=args.window_frames, point_estimate=args.point_estimate,
         flexion_balance=args.flexion_balance, embed_dim=args.embed_dim, perturb_scale=args.perturb_scale,
+        person_balance=args.person_balance,
     )  # fmt: skip
     summary = train(settings)
     print(json.dumps(summary, indent=2))
@@ -309,6 +312,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--flexion-balance", type=float, default=_TRAIN_DEFAULTS.flexion_balance,
         help="weigh each frame's error by the rarity of its true knee flexion in the training frames: "
         "(smoothed density) ** -P (0: none; aepm/flexion_balance.py)",
+    )  # fmt: skip
+    fit.add_argument(
+        "--person-balance", type=float, default=_TRAIN_DEFAULTS.person_balance,
+        help="draw each training window with probability ∝ (its person's windows) ** -P, so that no one "
+        "person fills the epochs (0: every window alike; aepm/person_balance.py)",
     )  # fmt: skip
     fit.add_argument(
         "--embed-dim", type=int, default=_TRAIN_DEFAULTS.embed_dim,

@@ -217,6 +217,7 @@ POINT = {"point_estimate": True}
         (0.0, {"temporal_span": 8, "window_frames": 29, "sequence_frames": 40, "batch_size": 4} | POINT),
         (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4, "flexion_balance": 0.5} | POINT),
         (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4, "embed_dim": 48} | POINT),
+        (0.0, {"temporal_span": 7, "sequence_frames": 40, "batch_size": 4, "person_balance": 0.5} | POINT),
         (0.0, {"perturb_inputs": True, "perturb_scale": 4.0}),  # the augmentation's draws resume too
     ],
 )
