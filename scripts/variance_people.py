@@ -19,6 +19,10 @@ today's ``variance-full.json`` (the calibration people through the shipped model
 through its fold models, as its record names them), on which ``score --weigh-people`` judges
 weighing every person alike in the fit ("Each person alike in the variance fit"). Nothing here
 reads a test person.
+
+``collect`` reads today's shipped models and calibration, which have changed since its pools were
+scored: the 2026-12-22 series come back from a checkout of that day's commit (``git worktree add
+../kneestream-1222 daed990``, then this command there), not from this one.
 """
 
 import argparse
