@@ -247,12 +247,17 @@ def point_loss(
 
 @torch.no_grad()
 def validation_errors_deg(model: AEPM, sampler: WindowSampler, starts: np.ndarray, preset: str) -> np.ndarray:
-    """(W,) right-knee flexion error of the mean estimate on each window's last frame."""
+    """(W,) right-knee flexion error of the mean estimate on each window's last frame. A causal
+    model's last frame comes from the streaming path (``last_frame_estimates``, the same estimate
+    at two thirds of the cost: validation was a quarter of a shipped run's wall time)."""
     model.eval()
     errors = []
     for i in range(0, len(starts), 512):
         windows = torch.from_numpy(sampler.gather(starts[i : i + 512]))
-        estimates = model.denormalise(model.estimates(model.normalise(windows)))
+        normalised = model.normalise(windows)
+        # (B, N, F or 1, T, C): every frame's samples, or the last frame's alone
+        samples = model.last_frame_estimates(normalised) if model.config.causal else model.estimates(normalised)
+        estimates = model.denormalise(samples)
         knee = estimates[:, :, -1, model.config.knee_index].mean(dim=1).numpy()  # (B, 3)
         truth = windows[:, -1, model.config.knee_index].numpy()
         errors.append(flexion_from_knee_token(knee, preset) - flexion_from_knee_token(truth, preset))

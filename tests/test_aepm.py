@@ -14,9 +14,18 @@ from aepm.model import AEPM, AEPMConfig, reparameterise
 from aepm.next_frame import NextFrameStep
 from aepm.reference import reference_forward
 from aepm.serving import EnsembleEstimator, WindowEstimator, serving_estimator
-from aepm.train import ALL_DATASETS, TrainSettings, _comparable, _with_defaults, loss_weights, train, window_loss
+from aepm.train import (
+    ALL_DATASETS,
+    TrainSettings,
+    _comparable,
+    _with_defaults,
+    loss_weights,
+    train,
+    validation_errors_deg,
+    window_loss,
+)
 from aepm.weights import load_model
-from aepm.windows import TokenTrack
+from aepm.windows import TokenTrack, WindowSampler
 
 
 @pytest.mark.parametrize(("causal", "span", "n_frames"), [(False, 0, 25), (True, 0, 25), (True, 7, 25), (True, 7, 40)])
@@ -302,6 +311,23 @@ def test_a_span_model_is_evaluated_along_the_track_as_window_by_window():
     mean_deg = -np.degrees(knee.mean(dim=1)[:, 0].numpy())  # the paper preset's flexion
     assert along.mean_deg.shape == (276,)
     np.testing.assert_allclose(along.mean_deg, mean_deg, atol=1e-3)
+
+
+def test_validation_reads_a_causal_models_last_frame_as_the_whole_windows_estimate():
+    model = _random_causal_model(3, True, 7)
+    rng = np.random.default_rng(0)
+    tracks = [TokenTrack(f"t{i}", "walking", (rng.normal(size=(90, 16, 3)) * 0.3).astype(np.float32), np.zeros(90))
+              for i in range(2)]  # fmt: skip
+    sampler = WindowSampler(tracks, 25)
+    starts = sampler.starts[::7]  # 20 windows over both tracks
+    with torch.no_grad():  # first: validation hands the model back in training mode
+        windows = torch.from_numpy(sampler.gather(starts))
+        knee = model.denormalise(model.estimates(model.normalise(windows)))[:, :, -1, 2].mean(dim=1)  # (W, C)
+    errors = validation_errors_deg(model, sampler, starts, "paper")
+    assert model.training
+    truth = -np.degrees(windows[:, -1, 2, 0].numpy())
+    np.testing.assert_allclose(errors, -np.degrees(knee[:, 0].numpy()) - truth, atol=1e-3)
+    assert np.std(errors) > 1.0  # not a constant: the windows differ
 
 
 def test_evaluation_scores_a_perfect_and_a_wrong_estimate():

@@ -33,9 +33,7 @@ def test_people_are_named_as_the_folds_name_them_and_unknown_ones_by_their_folde
     assert person_of_source(str(tmp_path / "h36m" / "S9" / "walking_1.txt")) == "h36m/S9"
     assert person_of_source(str(tmp_path / "cmu_amc" / "07" / "07_01.amc")) == "cmu/07"
     assert person_of_source(str(tmp_path / "cmu_bvh" / "07_01.bvh")) == "cmu/07"
-    assert person_of_source(str(tmp_path / "bandai2" / "dataset-2_walk_normal_001.bvh")) == (
-        "bandai2/masculine-normal"
-    )
+    assert person_of_source(str(tmp_path / "bandai2" / "dataset-2_walk_normal_001.bvh")) == ("bandai2/masculine-normal")
     assert person_of_source(str(tmp_path / "bandai1" / "dataset-1_walk_tired_001.bvh")) == "bandai1/?"
     assert person_of_source(str(tmp_path / "elsewhere" / "take.bvh")) == "other"
 
