@@ -247,10 +247,18 @@ class AEPM(nn.Module):
 
     def encode_last_frame(self, x: torch.Tensor) -> torch.Tensor:
         """(B, F, T, C) normalised tokens -> (B, 1, T, D) features of the last frame, as
-        ``encode(x)[:, -1:]``: the last temporal block computes the last frame's queries alone."""
+        ``encode(x)[:, -1:]``: the last temporal block computes the last frame's queries alone, and
+        a span model's later layers only the frames the last one still reaches."""
         b, f, t, _ = x.shape
         h = self.embed(x).reshape(b * f, t, -1) + self.spatial_pos  # (B·F, T, D)
         for layer, (spatial, temporal) in enumerate(zip(self.spatial_blocks, self.temporal_blocks, strict=True)):
+            if self.config.temporal_span and layer:
+                # the last frame's output reads (span - 1) frames further back at each layer left
+                # (the span's bias is by offset, so a shorter sequence gives those frames alike)
+                reach = (self.config.depth - layer) * (self.config.temporal_span - 1) + 1
+                if reach < f:
+                    h = h.reshape(b, f, t, -1)[:, -reach:].reshape(b * reach, t, -1)  # (B·reach, T, D)
+                    f = reach
             h = self.spatial_norm(spatial(h))
             h = h.reshape(b, f, t, -1).transpose(1, 2).reshape(b * t, f, -1)  # (B·T, F, D)
             if layer == 0 and self.temporal_pos is not None:

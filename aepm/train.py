@@ -249,7 +249,7 @@ def point_loss(
 def validation_errors_deg(model: AEPM, sampler: WindowSampler, starts: np.ndarray, preset: str) -> np.ndarray:
     """(W,) right-knee flexion error of the mean estimate on each window's last frame. A causal
     model's last frame comes from the streaming path (``last_frame_estimates``, the same estimate
-    at two thirds of the cost: validation was a quarter of a shipped run's wall time)."""
+    at less than half the cost: validation was about 30 % of a shipped run's wall time)."""
     model.eval()
     errors = []
     for i in range(0, len(starts), 512):
