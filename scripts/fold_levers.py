@@ -37,6 +37,8 @@ SPAN_7 = ["--temporal-span", "7", "--sequence-frames", "32", "--batch-size", "64
 # Sequences of 96 frames give 40 windows each: 16 a step keeps about the frames of a step of SPAN_7.
 GAIT_CYCLE = ["--temporal-span", "15", "--window-frames", "57", "--sequence-frames", "96", "--batch-size", "16",
               "--windows-per-epoch", "81920"]  # fmt: skip
+# The recipe that ships (docs/results/levers.md, "The three together"), and the base of the levers on it.
+COMBINED = [*GAIT_CYCLE, "--point-estimate", "--embed-dim", "48", "--mirror", "0.5", "--perturb-scale", "4"]
 RECIPES: dict[str, tuple[str, list[str]]] = {
     "shipped-data": ("the shipped full-stream recipe on the shipped folders", [*SPAN_7, "--datasets", "shipped"]),
     "more-people": ("+ cmu_amc and bandai2 (the default folders)", SPAN_7),
@@ -73,25 +75,14 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
     # Chosen on fold 0, so it is judged on folds 1 and 2 only (docs/results/levers.md).
     "point-gait-cycle-combined": (
         "point-gait-cycle, wider, half the windows mirrored, input errors up to 4 times",
-        [*GAIT_CYCLE, "--point-estimate", "--embed-dim", "48", "--mirror", "0.5", "--perturb-scale", "4"],
+        COMBINED,
     ),
     # On the recipe kept over folds 1 and 2: windows drawn so that each person's share of an epoch
     # grows as the square root of their data, not in proportion (aepm/person_balance.py): one Bandai
     # actor is 42 % of fold 1's training frames.
     "point-gait-cycle-combined-people": (
         "point-gait-cycle-combined, each person's share of the windows ∝ the square root of their data",
-        [
-            *GAIT_CYCLE,
-            "--point-estimate",
-            "--embed-dim",
-            "48",
-            "--mirror",
-            "0.5",
-            "--perturb-scale",
-            "4",
-            "--person-balance",
-            "0.5",
-        ],
+        [*COMBINED, "--person-balance", "0.5"],
     ),
     # The sensor presets train on IMU-like input errors (aepm/perturbation.py); a model that learns
     # to distrust its inputs shrinks its estimates toward the training mean, which is what the fold
